@@ -1,0 +1,1 @@
+"""wirescan capture: runs on the companion computer; the flight-log library lives here."""

@@ -1,0 +1,1 @@
+"""wirescan process: segmentation, SfM and the wire-plane minimisation (after the flight)."""

@@ -1,0 +1,1 @@
+"""wirescan sim: synthetic power-line world, emulated autopilot, simulated camera, replay."""

@@ -1,0 +1,81 @@
+"""Shared test helpers: a flight log with every topic, written by our writer."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from capture.flightlog import Calibration, CameraMount, CaptureRecord, FlightLogWriter, Origin
+
+T0_NS = 1_765_555_200_000_000_000
+CAL = Calibration(320, 240, (300.0, 0.0, 160.0, 0.0, 301.0, 120.5, 0.0, 0.0, 1.0),
+                  (-0.1, 0.01, 0.001, -0.002, 0.0))
+ORIGIN = Origin(43.7201, 10.4011, 12.0)
+MOUNT = CameraMount((0.5, 0.5, 0.5, 0.5), (0.1, 0.0, 0.05))
+
+
+def jpeg(seed: int, shape: tuple[int, int] = (240, 320)) -> bytes:
+    rng = np.random.default_rng(seed)
+    img = rng.integers(0, 255, (*shape, 3), dtype=np.uint8)
+    return cv2.imencode(".jpg", img)[1].tobytes()
+
+
+def capture_record(seq: int, stamp_ns: int) -> CaptureRecord:
+    return CaptureRecord(
+        seq=seq, stamp_ns=stamp_ns, position_enu_m=(1.0 * seq, -4.02, 31.7),
+        q_enu_camera_xyzw=(0.5, -0.5, 0.5, -0.5), position_sigma_m=(1.5, 1.5, 3.0),
+        attitude_sigma_deg=1.0, gravity_camera=(0.0, 0.9998, 0.0175), lat_deg=43.7201,
+        lon_deg=10.4011, alt_m=45.2, attitude_age_ms=3.1, fix_age_ms=120.0,
+        extra={"exposure_s": 0.002})
+
+
+class SimClock:
+    def __init__(self, t_ns: int = T0_NS) -> None:
+        self.t_ns = t_ns
+
+    def __call__(self) -> int:
+        return self.t_ns
+
+
+def write_full_log(path: Path, photos: int = 3, gap_at: int | None = None) -> None:
+    """A log with every topic of the contract; telemetry at 10 Hz, a photo every second.
+
+    ``gap_at``: the telemetry stops for 3 s after that photo (a link drop).
+    """
+    clock = SimClock()
+    with FlightLogWriter(path, vehicle="test vehicle sysid 1", camera="test cam",
+                         origin=ORIGIN, camera_mount=MOUNT, clock=clock) as w:
+        w.write_calibration(CAL, T0_NS)
+        for i in range(photos):
+            base = T0_NS + i * 1_000_000_000 + (3_000_000_000 if gap_at is not None
+                                                 and i > gap_at else 0)
+            for k in range(10):
+                clock.t_ns = base + k * 100_000_000
+                w.write_mavlink("ATTITUDE", {"time_boot_ms": clock.t_ns // 1_000_000 % 10**9,
+                                             "roll": 0.01 * k, "pitch": -0.02, "yaw": 1.5},
+                                sysid=1, compid=1)
+                w.write_vehicle_pose(clock.t_ns, (1.0, 2.0, 30.0), (0.0, 0.0, 0.0, 1.0))
+            clock.t_ns = base + 50_000_000
+            w.write_fix(clock.t_ns, 43.7201, 10.4011, 45.2, [2.25, 0, 0, 0, 2.25, 0, 0, 0, 9.0])
+            stamp = base + 500_000_000
+            clock.t_ns = stamp + 20_000_000
+            w.write_photo(jpeg(i), capture_record(i, stamp), seq=i, stamp_ns=stamp)
+        w.write_event("warning", "disk below 1 GB")
+
+
+@pytest.fixture
+def full_log(tmp_path: Path) -> Path:
+    path = tmp_path / "flight.mcap"
+    write_full_log(path)
+    return path
+
+
+def run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    """Run the real `wirescan` entry point in a child process."""
+    return subprocess.run([sys.executable, "-m", "capture.cli", *args], capture_output=True,
+                          text=True, timeout=timeout)

@@ -1,0 +1,50 @@
+"""The `wirescan` entry point and the one-way dependencies between the parts."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+from conftest import run_cli
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def imported_top_levels(package: str) -> set[str]:
+    names: set[str] = set()
+    for path in (ROOT / package).rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names.update(a.name.split(".")[0] for a in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names.add(node.module.split(".")[0])
+    return names
+
+
+def test_dependencies_point_one_way() -> None:
+    assert not imported_top_levels("capture") & {"process", "sim", "scipy", "pycolmap",
+                                                  "nlopt"}
+    assert "sim" not in imported_top_levels("process")
+
+
+def test_help_lists_the_subcommands() -> None:
+    result = run_cli("--help")
+    assert result.returncode == 0
+    for command in ("inspect", "demo"):
+        assert command in result.stdout
+
+
+def test_usage_mistake_is_one_line() -> None:
+    result = run_cli("inspect")
+    assert result.returncode == 2
+    assert len(result.stderr.strip().splitlines()) == 1
+    result = run_cli("no-such-command")
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_demo_writes_a_log_inspect_reads(tmp_path: Path) -> None:
+    result = run_cli("demo", "--out", str(tmp_path / "demo"))
+    assert result.returncode == 0, result.stderr
+    assert "result:" in result.stdout.splitlines()[-1]
+    inspect = run_cli("inspect", str(tmp_path / "demo" / "flight.mcap"))
+    assert inspect.returncode == 0 and "Warnings:" not in inspect.stdout

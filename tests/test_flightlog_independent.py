@@ -1,0 +1,81 @@
+"""A log written by someone else's minimal writer (plain mcap + protobuf) reads back.
+
+Nothing of wirescan's writer is used here: the contract alone must be enough.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from mcap.writer import CompressionType, Writer
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from capture.flightlog import FlightLog
+from conftest import run_cli
+
+T = 1_700_000_000_000_000_000
+
+
+def write_minimal(path: Path) -> bytes:
+    img = np.full((60, 80, 3), 200, np.uint8)
+    cv2.line(img, (0, 30), (79, 25), (20, 20, 20), 2)
+    jpeg = cv2.imencode(".jpg", img)[1].tobytes()
+    with open(path, "wb") as f:
+        w = Writer(f, compression=CompressionType.LZ4)
+        w.start(profile="", library="someone-else 0.0.1")
+        w.add_metadata("flight", {"format": "wirescan-flightlog", "version": "1.3",
+                                  "writer": "minimal"})
+        w.add_metadata("origin", {"lat_deg": "45.0", "lon_deg": "7.5", "alt_m": "300"})
+        cal_schema = w.register_schema(
+            "foxglove.CameraCalibration", "protobuf",
+            build_file_descriptor_set(CameraCalibration).SerializeToString())
+        img_schema = w.register_schema(
+            "foxglove.CompressedImage", "protobuf",
+            build_file_descriptor_set(CompressedImage).SerializeToString())
+        cap_schema = w.register_schema("wirescan.Capture", "jsonschema", b"{}")
+        cal_ch = w.register_channel("/camera/calibration", "protobuf", cal_schema)
+        img_ch = w.register_channel("/camera/image", "protobuf", img_schema)
+        cap_ch = w.register_channel("/camera/capture", "json", cap_schema)
+        cal = CameraCalibration(width=80, height=60, distortion_model="plumb_bob",
+                                D=[0, 0, 0, 0, 0], K=[70, 0, 40, 0, 70, 30, 0, 0, 1],
+                                frame_id="camera")
+        cal.timestamp.FromNanoseconds(T)
+        w.add_message(cal_ch, log_time=T, data=cal.SerializeToString(), publish_time=T)
+        for seq in (7, 8):
+            stamp = T + seq * 10**9
+            msg = CompressedImage(frame_id="camera", format="jpeg", data=jpeg)
+            msg.timestamp.FromNanoseconds(stamp)
+            w.add_message(img_ch, log_time=stamp, data=msg.SerializeToString(),
+                          publish_time=stamp, sequence=seq)
+            cap = {"seq": seq, "stamp_ns": stamp, "position_enu_m": [seq, 0, 2],
+                   "q_enu_camera_xyzw": [0, 0, 0, 1], "their_own_field": "kept"}
+            w.add_message(cap_ch, log_time=stamp, data=json.dumps(cap).encode(),
+                          publish_time=stamp, sequence=seq)
+        w.finish()
+    return jpeg
+
+
+def test_minimal_foreign_log_reads_back(tmp_path: Path) -> None:
+    path = tmp_path / "foreign.mcap"
+    jpeg = write_minimal(path)
+    log = FlightLog.open(path)
+    assert log.library == "someone-else 0.0.1"
+    assert log.calibration.width == 80 and log.calibration.fx == 70
+    assert log.origin is not None and log.origin.alt_m == 300
+    photos = list(log.iter_photos())
+    assert [p.seq for p in photos] == [7, 8]
+    assert all(p.data == jpeg for p in photos)
+    assert photos[1].capture is not None
+    assert photos[1].capture.position_enu_m == (8.0, 0.0, 2.0)
+    assert photos[1].capture.position_sigma_m is None
+    assert photos[1].capture.extra == {"their_own_field": "kept"}
+    assert photos[0].decode().shape == (60, 80, 3)
+    assert "no camera_mount metadata" in log.warnings
+    result = run_cli("inspect", str(path))
+    assert result.returncode == 0, result.stderr
+    assert "Photos: 2 (seq 7..8), 2 with pose prior, 2 decode" in result.stdout
