@@ -1,0 +1,90 @@
+"""``truth.json``: the simulator's ground truth beside every simulated flight log."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from process.camera_model import CameraModel
+
+from .scene import Scene, scene_to_dict
+from .world import World
+
+FORMAT = "wirescan-sim-truth"
+VERSION = "1"
+
+
+@dataclass
+class PhotoTruth:
+    seq: int
+    stamp_ns: int
+    position_enu_m: list[float]
+    q_enu_camera_xyzw: list[float]
+    prior_position_error_m: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    prior_rotation_error_rad: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    prior_rotation_error_deg: float = 0.0
+    visible_wire_ids: list[int] = field(default_factory=list)
+
+
+def visible_wires(world: World, camera: CameraModel, pose) -> list[int]:
+    """Ids of wires of which at least 20 sampled points land inside the photo."""
+    ids = []
+    for wire in world.wires:
+        uv, front = camera.project(pose, wire.points_enu_m)
+        inside = front & camera.in_image(np.nan_to_num(uv, nan=-1e9))
+        if inside.sum() >= 20:
+            ids.append(wire.id)
+    return ids
+
+
+def truth_dict(scene: Scene, world: World, camera: CameraModel, photos: list[PhotoTruth],
+               mount: dict[str, Any]) -> dict[str, Any]:
+    def r(a: np.ndarray, nd: int = 4) -> list:
+        return np.round(np.asarray(a, float), nd).tolist()
+
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "scene": scene_to_dict(scene),
+        "origin": {"lat_deg": scene.origin[0], "lon_deg": scene.origin[1],
+                   "alt_m": scene.origin[2]},
+        "frame": "enu",
+        "camera": {"width": camera.width, "height": camera.height, "K": r(camera.K.ravel(), 6),
+                   "D": r(camera.D, 8)},
+        "camera_mount": mount,
+        "wires": [
+            {
+                "id": w.id, "span": w.span, "index": w.index, "plane": w.plane,
+                "diameter_m": w.diameter_m,
+                "plane_enu": {"normal_enu": r(w.plane_normal_enu, 9),
+                              "offset_m": round(w.plane_offset_m, 4)},
+                "catenary": {
+                    "a_m": round(w.catenary.a_m, 4),
+                    "vertex_enu_m": r(w.vertex_enu_m),
+                    "span_start_enu_m": r(w.span_start_enu_m),
+                    "span_end_enu_m": r(w.span_end_enu_m),
+                    "sag_m": round(w.sag_m, 4),
+                },
+                "points_enu_m": r(w.points_enu_m),
+            }
+            for w in world.wires
+        ],
+        "pylons": [{"base_enu_m": r(p.base_enu_m), "height_m": p.height_m, "type": p.kind}
+                   for p in world.pylons],
+        "photos": [vars(p) for p in photos],
+    }
+
+
+def write_truth(path: Path, data: dict[str, Any]) -> None:
+    path.write_text(json.dumps(data, indent=1))
+
+
+def load_truth(path: str | Path) -> dict[str, Any]:
+    data = json.loads(Path(path).read_text())
+    if data.get("format") != FORMAT:
+        raise ValueError(f"{path}: not a wirescan simulator truth file")
+    return data
