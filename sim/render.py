@@ -76,8 +76,11 @@ class Renderer:
         self._maps = (mx.astype(np.float32), my.astype(np.float32))
 
     # ------------------------------------------------------------------ main
-    def render(self, pose: Pose) -> np.ndarray:
-        """BGR uint8 photo (before sensor effects) from ``pose``."""
+    def render(self, pose: Pose, *, objects: bool = True, wires: bool = True) -> np.ndarray:
+        """BGR uint8 photo (before sensor effects) from ``pose``.
+
+        ``objects`` and ``wires`` leave those layers out (ground truth checks).
+        """
         w, h = self.canvas_size
         K = self.canvas_K
         R = pose.R_enu_camera
@@ -91,7 +94,7 @@ class Renderer:
         if hit.any():
             img[hit] = self._ground_color(pose, d, t, hit)
         canvas = np.ascontiguousarray(img)
-        self._draw_objects(canvas, pose)
+        self._draw_objects(canvas, pose, objects, wires)
         out = np.clip(canvas, 0, 255).astype(np.uint8)
         if self._maps is not None:
             out = cv2.remap(out, self._maps[0], self._maps[1], cv2.INTER_LINEAR,
@@ -213,18 +216,17 @@ class Renderer:
         return out
 
     # ------------------------------------------------------------------ objects
-    def _draw_objects(self, img: np.ndarray, pose: Pose) -> None:
+    def _draw_objects(self, img: np.ndarray, pose: Pose, objects: bool, wires: bool) -> None:
         c = pose.position_enu_m
         items: list[tuple[float, object]] = []
         world = self.world
-        for b in world.buildings:
-            items.append((float(np.linalg.norm(b.corners_enu_m.mean(0) - c)), b))
-        for tr in world.trees:
-            items.append((float(np.linalg.norm(tr.base_enu_m - c)), tr))
-        for fe in world.fences:
-            items.append((float(np.min(np.linalg.norm(fe.posts_enu_m - c, axis=1))), fe))
-        for py in world.pylons:
-            items.append((float(np.linalg.norm(py.base_enu_m - c)), py))
+        if not objects:
+            items_source: list = []
+        else:
+            items_source = [world.buildings, world.trees, world.fences, world.pylons]
+        for group in items_source:
+            for obj in group:
+                items.append((_distance(obj, c), obj))
         items.sort(key=lambda it: -it[0])
         for _, obj in items:
             kind = type(obj).__name__
@@ -236,6 +238,8 @@ class Renderer:
                 self._fence(img, pose, obj)  # type: ignore[arg-type]
             else:
                 self._pylon(img, pose, obj)  # type: ignore[arg-type]
+        if not wires:
+            return
         for wire in sorted(world.wires, key=lambda w: -float(
                 np.min(np.linalg.norm(w.points_enu_m[::40] - c, axis=1)))):
             self._wire(img, pose, wire.points_enu_m, wire.diameter_m)
@@ -429,3 +433,12 @@ class Renderer:
         np.maximum(roi, cover.astype(np.float32) * (contrast / 255), out=roi)
         box[0], box[1] = min(box[0], x0), min(box[1], y0)
         box[2], box[3] = max(box[2], x1), max(box[3], y1)
+
+
+def _distance(obj: object, c: np.ndarray) -> float:
+    """Distance from the camera centre used to order objects far to near."""
+    if hasattr(obj, "corners_enu_m"):
+        return float(np.linalg.norm(obj.corners_enu_m.mean(0) - c))  # type: ignore[attr-defined]
+    if hasattr(obj, "posts_enu_m"):
+        return float(np.min(np.linalg.norm(obj.posts_enu_m - c, axis=1)))  # type: ignore
+    return float(np.linalg.norm(obj.base_enu_m - c))  # type: ignore[attr-defined]

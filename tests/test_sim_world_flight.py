@@ -1,0 +1,98 @@
+"""`wirescan sim world`: a contract-true flight log whose priors carry the stated noise."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from capture.flightlog import FlightLog
+from capture.rotations import quat_to_matrix, rotation_angle_deg
+from conftest import run_cli
+
+
+@pytest.fixture(scope="module")
+def drone3(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("drone3")
+    result = run_cli("sim", "world", "--scene", "drone-3wire", "--out", str(out), timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert "flight log:" in result.stdout
+    return out
+
+
+def test_inspect_reads_it_without_warnings(drone3: Path) -> None:
+    result = run_cli("inspect", "--json", str(drone3 / "flight.mcap"))
+    assert result.returncode == 0, result.stderr
+    s = json.loads(result.stdout)
+    assert s["warnings"] == []
+    assert s["photos"]["count"] == s["photos"]["with_capture_record"] == 11
+    rates = {t["topic"]: t["rate_hz"] for t in s["topics"]}
+    assert abs(rates["/mavlink/ATTITUDE"] - 50) < 1 and abs(rates["/vehicle/pose"] - 10) < 0.5
+    assert s["telemetry_gaps"] == []
+
+
+def test_priors_carry_the_recorded_noise(drone3: Path) -> None:
+    truth = json.loads((drone3 / "truth.json").read_text())
+    log = FlightLog.open(drone3 / "flight.mcap")
+    assert len(truth["photos"]) == len(log.captures)
+    by_seq = {p["seq"]: p for p in truth["photos"]}
+    for cap in log.captures:
+        t = by_seq[cap.seq]
+        assert cap.stamp_ns == t["stamp_ns"]
+        err = np.subtract(cap.position_enu_m, t["position_enu_m"])
+        assert np.allclose(err, t["prior_position_error_m"], atol=1e-4)
+        assert np.all(np.abs(err) < 5 * np.array(cap.position_sigma_m))  # RTK: centimetres
+        ang = rotation_angle_deg(quat_to_matrix(cap.q_enu_camera_xyzw),
+                                 quat_to_matrix(t["q_enu_camera_xyzw"]))
+        assert abs(ang - t["prior_rotation_error_deg"]) < 1e-3
+        assert ang < 4 * cap.attitude_sigma_deg
+        g = np.array(cap.gravity_camera)
+        down = quat_to_matrix(cap.q_enu_camera_xyzw).T @ [0, 0, -1]
+        assert np.allclose(g, down, atol=1e-6)
+        assert t["visible_wire_ids"] == [0, 1, 2]
+    assert truth["origin"]["lat_deg"] == log.origin.lat_deg
+
+
+def test_truth_wires(drone3: Path) -> None:
+    truth = json.loads((drone3 / "truth.json").read_text())
+    assert len(truth["wires"]) == 3
+    for w in truth["wires"]:
+        pts = np.array(w["points_enu_m"])
+        assert np.linalg.norm(np.diff(pts, axis=0), axis=1).max() <= 0.26
+        assert math.isclose(w["catenary"]["sag_m"], 1.2, abs_tol=1e-3)
+        assert w["plane_enu"]["normal_enu"][2] == 0.0
+
+
+@pytest.mark.slow
+def test_pycolmap_registers_every_photo(drone3: Path, tmp_path: Path) -> None:
+    import pycolmap
+
+    log = FlightLog.open(drone3 / "flight.mcap")
+    images = tmp_path / "images"
+    images.mkdir()
+    for p in log.iter_photos():
+        (images / f"{p.seq:04d}.jpg").write_bytes(p.data)
+    c = log.calibration
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = "OPENCV"
+    reader.camera_params = ",".join(str(v) for v in (c.fx, c.fy, c.cx, c.cy, *c.D[:4]))
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = 2
+    db = str(tmp_path / "db.db")
+    pycolmap.extract_features(db, str(images), camera_mode=pycolmap.CameraMode.SINGLE,
+                              reader_options=reader, extraction_options=extraction,
+                              device=pycolmap.Device.cpu)
+    pycolmap.match_exhaustive(db, device=pycolmap.Device.cpu)
+    options = pycolmap.IncrementalPipelineOptions()
+    options.ba_refine_focal_length = False
+    options.ba_refine_principal_point = False
+    options.ba_refine_extra_params = False
+    (tmp_path / "sparse").mkdir()
+    recs = pycolmap.incremental_mapping(db, str(images), str(tmp_path / "sparse"),
+                                        options=options)
+    best = max(recs.values(), key=lambda r: r.num_reg_images())
+    assert best.num_reg_images() == len(log.photos)
+    assert best.compute_mean_reprojection_error() < 1.0
