@@ -1,0 +1,66 @@
+"""pymavlink, set up once for wirescan: MAVLink 2, connections by URI.
+
+Import ``mavutil`` and ``mavlink`` from here, never from pymavlink directly:
+pymavlink picks its wire protocol from an environment variable at import
+time, and wirescan always speaks MAVLink 2 (needed for signing and for the
+camera protocol's extension fields).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+
+from .errors import WirescanError  # noqa: E402
+
+URI_FORMS = ("udpin:HOST:PORT", "udpout:HOST:PORT", "tcp:HOST:PORT", "tcpin:HOST:PORT",
+             "/dev/ttyACM0,57600")
+
+
+class LinkError(WirescanError):
+    """A MAVLink connection that cannot be opened (bad URI, port in use, no device)."""
+
+
+def connect(uri: str, *, source_system: int, source_component: int) -> mavutil.mavfile:
+    """Open a MAVLink connection the way the MAVLink world writes them.
+
+    ``udpin:0.0.0.0:14550``, ``udpout:127.0.0.1:14550``, ``tcp:HOST:PORT``,
+    ``tcpin:HOST:PORT`` or a serial device with an optional baud rate
+    (``/dev/ttyACM0,57600``).
+    """
+    baud = 57600
+    device = uri
+    if not uri.startswith(("udpin:", "udpout:", "udp:", "tcp:", "tcpin:")):
+        if "," in uri:
+            device, rate = uri.rsplit(",", 1)
+            try:
+                baud = int(rate)
+            except ValueError:
+                raise LinkError(f"{uri}: baud rate {rate!r} is not a number") from None
+        if not os.path.exists(device):
+            raise LinkError(f"{uri}: no such serial device (URIs look like "
+                            f"{', '.join(URI_FORMS)})")
+    try:
+        return mavutil.mavlink_connection(device, baud=baud, source_system=source_system,
+                                          source_component=source_component,
+                                          dialect="ardupilotmega", autoreconnect=True)
+    except OSError as exc:
+        raise LinkError(f"{uri}: cannot open MAVLink connection: {exc.strerror or exc}") from None
+    except Exception as exc:  # pymavlink raises bare Exceptions on malformed URIs
+        raise LinkError(f"{uri}: cannot open MAVLink connection: {exc}") from None
+
+
+def fields(msg: object) -> dict:
+    """A received message's fields by their MAVLink names."""
+    data = msg.to_dict()  # type: ignore[attr-defined]
+    data.pop("mavpackettype", None)
+    return data
+
+
+def encode(mav: object, name: str, values: dict) -> object:
+    """Build message ``name`` (e.g. ``"ATTITUDE"``) from a field dict."""
+    return getattr(mav, name.lower() + "_encode")(**values)
