@@ -27,6 +27,30 @@ def register(sub: argparse._SubParsersAction) -> None:
     world.add_argument("--seed", type=int, default=None, help="override the scene's seed")
     world.set_defaults(func=run_world)
 
+    rep = simsub.add_parser("replay", help="play a .tlog or flight log as a live vehicle",
+                            description="Play a recording's MAVLink messages to --connect "
+                            "with their recorded timing (divided by --speed).")
+    rep.add_argument("file", metavar="FILE", help="a MAVLink .tlog or a wirescan flight log")
+    rep.add_argument("--connect", required=True, metavar="URI",
+                     help="where to send, e.g. udpout:127.0.0.1:14550")
+    rep.add_argument("--speed", type=float, default=1.0, help="1 = recorded speed")
+    rep.add_argument("--duration", type=float, default=None,
+                     help="replay only the first this many seconds of the recording")
+    rep.add_argument("--include-gcs", action="store_true",
+                     help="also replay the ground station's messages (system id 255)")
+    rep.set_defaults(func=run_replay)
+
+    ap = simsub.add_parser("autopilot", help="run the emulated autopilot until Ctrl-C",
+                           description="Fly a scene's survey with the emulated autopilot, "
+                           "for a ground station or capture to connect to.")
+    ap.add_argument("--scene", required=True)
+    ap.add_argument("--connect", required=True, metavar="URI",
+                    help="e.g. udpout:127.0.0.1:14550 or tcpin:127.0.0.1:5760")
+    ap.add_argument("--speed", type=float, default=1.0, help="faster than real time")
+    ap.add_argument("--loop", action="store_true", help="fly the survey again and again")
+    ap.add_argument("--duration", type=float, default=None, help="stop after this many s")
+    ap.set_defaults(func=run_autopilot)
+
 
 def run_scenes(args: argparse.Namespace) -> int:
     for name, path in builtin_scenes().items():
@@ -48,4 +72,44 @@ def run_world(args: argparse.Namespace) -> int:
 
     log, truth = simulate_world_flight(scene, Path(args.out), seed=args.seed, progress=progress)
     print(f"flight log: {log}\ntruth:      {truth}")
+    return 0
+
+
+def run_replay(args: argparse.Namespace) -> int:
+    from .replay import replay
+
+    def progress(t_s: float, sent: int) -> None:
+        print(f"replayed {t_s:7.1f} s of the recording, {sent} messages", file=sys.stderr,
+              flush=True)
+
+    sent = replay(args.file, args.connect, speed=args.speed, include_gcs=args.include_gcs,
+                  end_s=args.duration, progress=progress)
+    print(f"replayed {sent} messages from {args.file}")
+    return 0
+
+
+def run_autopilot(args: argparse.Namespace) -> int:
+    from capture.clock import ScaledClock
+    from capture.geo import EnuFrame
+
+    from .autopilot import EmulatedAutopilot
+    from .trajectory import Trajectory
+    from .world import build_world
+
+    scene = load_scene(args.scene)
+    traj = Trajectory(build_world(scene), scene.seed)
+    clock = ScaledClock(speed=args.speed)
+    with EmulatedAutopilot(traj, args.connect, frame=EnuFrame(*scene.origin), clock=clock,
+                           loop=args.loop) as ap:
+        print(f"emulated autopilot flying {scene.name!r} ({traj.duration_s:.0f} s) on "
+              f"{args.connect}; Ctrl-C stops", file=sys.stderr, flush=True)
+        end = None if args.duration is None else time.monotonic() + args.duration
+        try:
+            while end is None or time.monotonic() < end:
+                time.sleep(0.2)
+                if not args.loop and ap.flight_time_s() > traj.duration_s and end is None:
+                    break
+        except KeyboardInterrupt:
+            pass
+        print(f"sent {sum(ap.sent.values())} messages", file=sys.stderr)
     return 0
