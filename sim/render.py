@@ -88,12 +88,13 @@ class Renderer:
         v = ((np.arange(h, dtype=np.float32) - K[1, 2]) / K[1, 1])
         d = [(R[i, 0] * u[None, :] + R[i, 1] * v[:, None] + R[i, 2]).astype(np.float32)
              for i in range(3)]
-        img = self._sky(pose, d)
         t = self._ground_hits(pose, d)
         hit = np.isfinite(t)
+        canvas = np.empty((h, w, 3), np.float32)
         if hit.any():
-            img[hit] = self._ground_color(pose, d, t, hit)
-        canvas = np.ascontiguousarray(img)
+            canvas[hit] = self._ground_color(pose, d, t, hit)
+        if not hit.all():
+            canvas[~hit] = self._sky(pose, d, ~hit)
         self._draw_objects(canvas, pose, objects, wires)
         out = np.clip(canvas, 0, 255).astype(np.uint8)
         if self._maps is not None:
@@ -102,25 +103,26 @@ class Renderer:
         return out
 
     # ------------------------------------------------------------------ sky
-    def _sky(self, pose: Pose, d: list[np.ndarray]) -> np.ndarray:
-        norm = np.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2)
-        el = np.clip(d[2] / norm, -1, 1)
-        k = np.sqrt(np.clip(el, 0, 1))[:, :, None]
-        sky = SKY_HORIZON * (1 - k) + SKY_ZENITH * k
+    def _sky(self, pose: Pose, d: list[np.ndarray], sky: np.ndarray) -> np.ndarray:
+        """Colours (N, 3) of the pixels ``sky`` (a mask): gradient and clouds."""
+        dx, dy, dz = d[0][sky], d[1][sky], d[2][sky]
+        el = np.clip(dz / np.sqrt(dx * dx + dy * dy + dz * dz), -1, 1)
+        k = np.sqrt(np.clip(el, 0, 1))[:, None]
+        out = SKY_HORIZON * (1 - k) + SKY_ZENITH * k
         amount = self.world.scene.terrain.clouds
-        up = d[2] > 1e-3
+        up = dz > 1e-3
         if amount > 0 and up.any():
             c = pose.position_enu_m
-            tc = (CLOUD_ALTITUDE_M - c[2]) / d[2][up]
+            tc = (CLOUD_ALTITUDE_M - c[2]) / dz[up]
             n = self.world.clouds.shape[0]
-            mx = ((c[0] + tc * d[0][up]) / CLOUD_TEXEL_M) % n
-            my = ((c[1] + tc * d[1][up]) / CLOUD_TEXEL_M) % n
+            mx = ((c[0] + tc * dx[up]) / CLOUD_TEXEL_M) % n
+            my = ((c[1] + tc * dy[up]) / CLOUD_TEXEL_M) % n
             val = sample(self.world.clouds, mx, my, wrap=True)
             thr = 1.0 - amount
-            cover = np.clip((val - thr) / 0.25, 0, 1) * np.clip(el[up] * 8, 0, 1)
-            shade = 235 - 50 * np.clip((val - thr) / 0.5, 0, 1)
-            sky[up] = sky[up] * (1 - cover[:, None]) + shade[:, None] * cover[:, None]
-        return sky.astype(np.float32)
+            cover = (np.clip((val - thr) / 0.25, 0, 1) * np.clip(el[up] * 8, 0, 1))[:, None]
+            shade = (235 - 50 * np.clip((val - thr) / 0.5, 0, 1))[:, None]
+            out[up] = out[up] * (1 - cover) + shade * cover
+        return out.astype(np.float32)
 
     # ------------------------------------------------------------------ terrain
     def _height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -27,6 +27,22 @@ def fbm(shape: tuple[int, int], rng: np.random.Generator, base_cells: int = 4,
     return np.clip((out - lo) / max(hi - lo, 1e-6), 0, 1)
 
 
+def periodic_fbm(size: int, rng: np.random.Generator, beta: float = 2.0,
+                 low_cut: float = 2.0) -> np.ndarray:
+    """Tileable fractal noise in [0, 1] (float32): a 1/f^beta spectrum with random phases.
+
+    It wraps seamlessly, so a texture sampled with BORDER_WRAP shows no seam.
+    """
+    fy = np.fft.fftfreq(size)[:, None] * size
+    fx = np.fft.rfftfreq(size)[None, :] * size
+    f = np.hypot(fx, fy)
+    amp = np.where(f >= low_cut, 1.0 / np.maximum(f, 1e-9) ** (beta / 2), 0.0)
+    phase = rng.uniform(0, 2 * np.pi, amp.shape)
+    noise = np.fft.irfft2(amp * np.exp(1j * phase), s=(size, size)).astype(np.float32)
+    lo, hi = np.percentile(noise, (1, 99))
+    return np.clip((noise - lo) / max(hi - lo, 1e-9), 0, 1)
+
+
 def speckles(shape: tuple[int, int], rng: np.random.Generator, count: int,
              radius: tuple[float, float]) -> np.ndarray:
     """Random blobs (stones, tufts) in [-1, 1]: the corner-like features SIFT likes."""
@@ -43,7 +59,7 @@ def speckles(shape: tuple[int, int], rng: np.random.Generator, count: int,
 
 def detail_tile(kind: str, size: int, rng: np.random.Generator) -> np.ndarray:
     """A seamless-enough detail layer around 1.0 (multiplies the ground colour)."""
-    base = fbm((size, size), rng, base_cells=8, octaves=7, persistence=0.6)
+    base = periodic_fbm(size, rng, beta=1.6, low_cut=4.0)
     spots = speckles((size, size), rng, count=size * size // 180, radius=(1.5, 6.0))
     if kind == "meadow":
         streak = cv2.blur(rng.random((size, size), dtype=np.float32), (1, 9))

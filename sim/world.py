@@ -129,7 +129,7 @@ def build_world(scene: Scene) -> World:
     _objects(world, rng)
     world.ground_map = _ground_map(world, rng)
     world.detail = textures.detail_tile(t.ground, 1024, rng)
-    world.clouds = textures.fbm((1024, 1024), rng, base_cells=5, octaves=6)
+    world.clouds = textures.periodic_fbm(1024, rng, beta=2.4, low_cut=3.0)
     return world
 
 
