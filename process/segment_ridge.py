@@ -1,0 +1,329 @@
+"""The default segmentation: multi-scale ridge detection, then curve grouping.
+
+1. Thin-line response from the Hessian of the Gaussian-smoothed photo at a
+   few scales (dark and bright lines alike), with the line's normal and scale.
+2. Non-maximum suppression across the line gives sub-pixel centre points.
+3. Hysteresis thresholds relative to the photo's own response statistics.
+4. Centre points link into segments only with neighbours of the same
+   polarity and a similar direction (so crossing wires stay apart).
+5. Segments grow into wires: a seed collects collinear segments along a
+   smooth low-order curve across gaps and crossings, in any direction.
+6. A wire must look like one: long, smooth, well covered along its extent.
+
+Runs on the CPU with numpy, OpenCV and scipy only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from .wires2d import Wire2D, Wires2D, normals_of
+
+
+@dataclass(frozen=True)
+class RidgeConfig:
+    sigmas_px: tuple[float, ...] = (1.0, 1.6, 2.6)
+    polarity: str = "both"  # "both", "dark" (wire darker than background) or "bright"
+    low_percentile: float = 90.0  # hysteresis, over the candidate centre points
+    high_percentile: float = 98.0
+    link_angle_deg: float = 25.0  # neighbours link only if their directions agree
+    min_segment_px: float = 12.0
+    group_angle_deg: float = 8.0
+    group_distance_px: float = 3.0  # a segment joins a curve within this distance (at 1000 px)
+    max_gap_frac: float = 0.15  # of the photo's diagonal
+    min_length_frac: float = 0.15  # a wire spans at least this much of the diagonal
+    min_coverage: float = 0.35  # detected length over extent
+    max_residual_px: float = 1.5
+    max_wires: int = 40
+
+
+@dataclass
+class _Segment:
+    pts: np.ndarray  # (N, 2) sub-pixel centre points
+    strength: np.ndarray  # (N,)
+    sigma: np.ndarray  # (N,)
+    polarity: int
+    direction: np.ndarray  # unit vector along the segment
+    centre: np.ndarray
+    length: float
+
+
+def ridge_response(gray: np.ndarray, cfg: RidgeConfig
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Best response over scales: (strength, normal_x, normal_y, sigma), signed polarity.
+
+    ``strength`` > 0 for bright lines and < 0 for dark ones.
+    """
+    img = gray.astype(np.float32)
+    best = np.zeros_like(img)
+    nx = np.zeros_like(img)
+    ny = np.zeros_like(img)
+    sig = np.zeros_like(img)
+    for s in cfg.sigmas_px:
+        g = cv2.GaussianBlur(img, (0, 0), s)
+        hxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3)
+        hyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3)
+        hxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
+        half = 0.5 * (hxx + hyy)
+        root = np.sqrt(0.25 * (hxx - hyy) ** 2 + hxy * hxy)
+        l1, l2 = half + root, half - root  # l1 >= l2
+        big = np.where(np.abs(l1) >= np.abs(l2), l1, l2)  # curvature across the line
+        small = np.where(np.abs(l1) >= np.abs(l2), l2, l1)
+        resp = (np.abs(big) - np.abs(small)) * (s ** 1.5)
+        signed = np.where(big < 0, resp, -resp)  # bright line: negative curvature
+        if cfg.polarity == "dark":
+            signed = np.minimum(signed, 0)
+        elif cfg.polarity == "bright":
+            signed = np.maximum(signed, 0)
+        better = np.abs(signed) > np.abs(best)
+        # eigenvector of `big`: (big - hyy, hxy) or (hxy, big - hxx)
+        ax, ay = big - hyy, hxy
+        bx, by = hxy, big - hxx
+        use_a = ax * ax + ay * ay >= bx * bx + by * by
+        vx = np.where(use_a, ax, bx)
+        vy = np.where(use_a, ay, by)
+        norm = np.sqrt(vx * vx + vy * vy) + 1e-12
+        best = np.where(better, signed, best)
+        nx = np.where(better, vx / norm, nx)
+        ny = np.where(better, vy / norm, ny)
+        sig = np.where(better, s, sig)
+    return best, nx, ny, sig
+
+
+def _centre_points(resp: np.ndarray, nx: np.ndarray, ny: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Non-maximum suppression across the line; sub-pixel offset from a parabola fit."""
+    h, w = resp.shape
+    a = np.abs(resp)
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    plus = cv2.remap(a, xs + nx, ys + ny, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    minus = cv2.remap(a, xs - nx, ys - ny, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    keep = (a > plus) & (a >= minus) & (a > 0)
+    iy, ix = np.nonzero(keep)
+    c, p, m = a[iy, ix], plus[iy, ix], minus[iy, ix]
+    denom = m - 2 * c + p
+    delta = np.where(np.abs(denom) > 1e-12, 0.5 * (m - p) / denom, 0.0)
+    delta = np.clip(delta, -0.5, 0.5)
+    pts = np.column_stack([ix + delta * nx[iy, ix], iy + delta * ny[iy, ix]])
+    return pts, iy, ix
+
+
+def _link(iy: np.ndarray, ix: np.ndarray, nx: np.ndarray, ny: np.ndarray, sign: np.ndarray,
+          shape: tuple[int, int], cos_max: float) -> np.ndarray:
+    """Component label per centre point: 8-neighbours with the same sign and direction."""
+    h, w = shape
+    index = -np.ones(shape, np.int64)
+    index[iy, ix] = np.arange(len(iy))
+    rows, cols = [], []
+    for dy, dx in ((0, 1), (1, -1), (1, 0), (1, 1)):
+        y2, x2 = iy + dy, ix + dx
+        ok = (y2 >= 0) & (y2 < h) & (x2 >= 0) & (x2 < w)
+        j = np.full(len(iy), -1)
+        j[ok] = index[y2[ok], x2[ok]]
+        i = np.flatnonzero(j >= 0)
+        j = j[i]
+        same = (sign[i] == sign[j]) & (
+            np.abs(nx[iy[i], ix[i]] * nx[iy[j], ix[j]] + ny[iy[i], ix[i]] * ny[iy[j], ix[j]])
+            > cos_max)
+        rows.append(i[same])
+        cols.append(j[same])
+    r = np.concatenate(rows)
+    c = np.concatenate(cols)
+    graph = coo_matrix((np.ones(len(r)), (r, c)), shape=(len(iy), len(iy)))
+    return connected_components(graph, directed=False)[1]
+
+
+def _segments(pts: np.ndarray, strength: np.ndarray, sigma: np.ndarray, sign: np.ndarray,
+              labels: np.ndarray, cfg: RidgeConfig) -> list[_Segment]:
+    order = np.argsort(labels, kind="stable")
+    bounds = np.flatnonzero(np.diff(labels[order])) + 1
+    out = []
+    for group in np.split(order, bounds):
+        if len(group) < cfg.min_segment_px * 0.7:
+            continue
+        p = pts[group]
+        centre = p.mean(0)
+        cov = np.cov((p - centre).T)
+        vals, vecs = np.linalg.eigh(cov)
+        direction = vecs[:, 1]
+        along = (p - centre) @ direction
+        length = float(along.max() - along.min())
+        if length < cfg.min_segment_px or vals[0] > 4.0 + 0.02 * length:  # not thin and long
+            continue
+        out.append(_Segment(p, strength[group], sigma[group], int(np.sign(sign[group[0]])),
+                            direction, centre, length))
+    return out
+
+
+def _fit(x: np.ndarray, y: np.ndarray, w: np.ndarray, deg: int) -> np.ndarray:
+    deg = min(deg, max(0, len(np.unique(np.round(x))) - 1))
+    return np.polyfit(x, y, deg, w=np.sqrt(w))
+
+
+def _grow(segments: list[_Segment], diag: float, cfg: RidgeConfig) -> list[dict]:
+    """Greedy curve growing: the longest free segment collects collinear ones."""
+    order = sorted(range(len(segments)), key=lambda i: -segments[i].length)
+    free = np.ones(len(segments), bool)
+    cos_angle = np.cos(np.radians(cfg.group_angle_deg))
+    dist_tol = cfg.group_distance_px * max(1.0, diag / 1000.0) ** 0.5
+    max_gap = cfg.max_gap_frac * diag
+    curves = []
+    for seed in order:
+        if not free[seed]:
+            continue
+        free[seed] = False
+        s0 = segments[seed]
+        u = s0.direction
+        v = np.array([-u[1], u[0]])
+        origin = s0.centre
+        members = [seed]
+        changed = True
+        while changed:
+            changed = False
+            pts = np.vstack([segments[i].pts for i in members])
+            wts = np.concatenate([segments[i].strength for i in members])
+            x = (pts - origin) @ u
+            y = (pts - origin) @ v
+            extent = x.max() - x.min()
+            coef = _fit(x, y, np.abs(wts), 1 if extent < 0.25 * diag else 2)
+            slope_dir = np.array([1.0, 0.0])
+            for j in range(len(segments)):
+                if not free[j] or segments[j].polarity != s0.polarity:
+                    continue
+                sj = segments[j]
+                xj = (sj.pts - origin) @ u
+                yj = (sj.pts - origin) @ v
+                gap = max(0.0, xj.min() - x.max(), x.min() - xj.max())
+                if gap > max_gap:
+                    continue
+                pred = np.polyval(coef, xj)
+                if np.median(np.abs(yj - pred)) > dist_tol + 0.01 * gap:
+                    continue
+                # direction of the curve where the segment is
+                xm = float(np.median(xj))
+                slope = np.polyval(np.polyder(coef), xm) if len(coef) > 1 else 0.0
+                slope_dir = np.array([1.0, slope]) / np.hypot(1.0, slope)
+                dj = np.array([sj.direction @ u, sj.direction @ v])
+                if abs(dj @ slope_dir) < cos_angle:
+                    continue
+                members.append(j)
+                free[j] = False
+                changed = True
+        pts = np.vstack([segments[i].pts for i in members])
+        curves.append({
+            "pts": pts,
+            "strength": np.concatenate([segments[i].strength for i in members]),
+            "sigma": np.concatenate([segments[i].sigma for i in members]),
+            "polarity": s0.polarity, "u": u, "v": v, "origin": origin,
+        })
+    return curves
+
+
+def _to_wire(curve: dict, diag: float, thr: float, cfg: RidgeConfig, shape: tuple[int, int]
+             ) -> Wire2D | None:
+    u, v, origin = curve["u"], curve["v"], curve["origin"]
+    x = (curve["pts"] - origin) @ u
+    y = (curve["pts"] - origin) @ v
+    strength = np.abs(curve["strength"])
+    extent = float(x.max() - x.min())
+    if extent < cfg.min_length_frac * diag:
+        return None
+    coef = _fit(x, y, strength, 2 if extent > 0.25 * diag else 1)
+    resid = y - np.polyval(coef, x)
+    for _ in range(2):  # drop points off the curve, refit
+        keep = np.abs(resid) < max(2.5, 3 * np.median(np.abs(resid)) * 1.4826)
+        x, y, strength = x[keep], y[keep], strength[keep]
+        coef = _fit(x, y, strength, len(coef) - 1)
+        resid = y - np.polyval(coef, x)
+    rms = float(np.sqrt(np.mean(resid**2)))
+    # coverage: distinct 1 px bins along the curve that have a centre point
+    bins = np.unique(np.round(x).astype(int))
+    coverage = len(bins) / max(1.0, extent)
+    if coverage < cfg.min_coverage or rms > cfg.max_residual_px:
+        return None
+    # ordered polyline: detected points averaged per 1 px bin, gaps filled by the fit
+    xb = np.round(x).astype(int)
+    lo, hi = xb.min(), xb.max()
+    grid = np.arange(lo, hi + 1)
+    sums = np.bincount(xb - lo, weights=y, minlength=len(grid))
+    cnts = np.bincount(xb - lo, minlength=len(grid))
+    ys = np.where(cnts > 0, sums / np.maximum(cnts, 1), np.polyval(coef, grid))
+    pts = origin + np.outer(grid, u) + np.outer(ys, v)
+    h, w = shape
+    inside = (pts[:, 0] >= -0.5) & (pts[:, 0] <= w - 0.5) & (pts[:, 1] >= -0.5) & \
+        (pts[:, 1] <= h - 0.5)
+    pts = pts[inside]
+    if len(pts) < 2:
+        return None
+    contrast = float(np.median(strength) / max(thr, 1e-9))
+    conf = float(np.clip(coverage, 0, 1) * min(1.0, extent / (0.5 * diag)) *
+                 (1 - np.exp(-contrast / 2)) * np.exp(-rms / 2))
+    width = float(max(1.0, 2 * np.sqrt(3) * np.median(curve["sigma"]) * 0.6))
+    return Wire2D(0, pts, normals_of(pts), conf, width, int(curve["polarity"]))
+
+
+def _suppress_duplicates(wires: list[Wire2D]) -> list[Wire2D]:
+    """Drop a wire that runs along a stronger one: a broken copy of it, or, of the other
+    polarity, the dark gap between two bright wires (or the bright gap between dark ones).
+
+    Curves of the photo's minority polarity lose against the majority.
+    """
+    from scipy.spatial import cKDTree
+
+    weight = {1: 0.0, -1: 0.0}
+    for wi in wires:
+        weight[wi.polarity] += wi.confidence * wi.length_px
+    major = 1 if weight[1] >= weight[-1] else -1
+    ranked = sorted(wires, key=lambda wi: (wi.polarity != major, -wi.confidence))
+    kept: list[Wire2D] = []
+    trees: list[cKDTree] = []
+    for wi in ranked:
+        dup = False
+        for k, tree in zip(kept, trees):
+            reach = max(wi.width_px, k.width_px) * (0.75 if k.polarity == wi.polarity else 3.0)
+            d, _ = tree.query(wi.points_px, distance_upper_bound=50)
+            if (d < max(2.0, reach)).mean() > 0.5:
+                dup = True
+                break
+        if not dup:
+            kept.append(wi)
+            trees.append(cKDTree(wi.points_px))
+    return sorted(kept, key=lambda wi: -wi.confidence)
+
+
+def segment_ridge(gray: np.ndarray, cfg: RidgeConfig = RidgeConfig()) -> Wires2D:
+    h, w = gray.shape
+    diag = float(np.hypot(h, w))
+    resp, nx, ny, sig = ridge_response(gray, cfg)
+    pts, iy, ix = _centre_points(resp, nx, ny)
+    strength = resp[iy, ix]
+    mag = np.abs(strength)
+    if len(mag) == 0:
+        return Wires2D(w, h, [], 0, np.zeros((h, w), np.uint8), "default")
+    low = np.percentile(mag, cfg.low_percentile)
+    high = np.percentile(mag, cfg.high_percentile)
+    cand = mag >= low
+    pts, iy, ix, strength, mag = pts[cand], iy[cand], ix[cand], strength[cand], mag[cand]
+    labels = _link(iy, ix, nx, ny, np.sign(strength), (h, w),
+                   np.cos(np.radians(cfg.link_angle_deg)))
+    # hysteresis: a component needs at least one strong point
+    strong = np.zeros(labels.max() + 1, bool)
+    strong[labels[mag >= high]] = True
+    keep = strong[labels]
+    segs = _segments(pts[keep], strength[keep], sig[iy[keep], ix[keep]], strength[keep],
+                     labels[keep], cfg)
+    curves = _grow(segs, diag, cfg)
+    wires = [wi for c in curves if (wi := _to_wire(c, diag, high, cfg, (h, w))) is not None]
+    wires = _suppress_duplicates(sorted(wires, key=lambda wi: -wi.confidence))[: cfg.max_wires]
+    # order top to bottom (perpendicular to their mean direction) for stable ids
+    wires.sort(key=lambda wi: float(np.median(wi.points_px[:, 1])))
+    for i, wi in enumerate(wires):
+        wi.id = i
+    out = Wires2D(w, h, wires, len(wires), None, "default")
+    out.strength = out.strength_map()
+    return out
