@@ -40,6 +40,10 @@ class RidgeConfig:
     min_coverage: float = 0.35  # detected length over extent
     max_residual_px: float = 1.5
     max_wires: int = 40
+    min_confidence: float = 0.1  # weaker curves are not reported at all
+    single_polarity: bool = False  # True: wires of a photo share one polarity, drop the other
+    detect_max_px: int = 1600  # larger photos: detect on a reduced copy, refine at full size
+    refine_radius_px: float = 4.0  # full-size search either side of the reduced-size curve
 
 
 @dataclass
@@ -190,7 +194,7 @@ def _grow(segments: list[_Segment], diag: float, cfg: RidgeConfig) -> list[dict]
             x = (pts - origin) @ u
             y = (pts - origin) @ v
             extent = x.max() - x.min()
-            coef = _fit(x, y, np.abs(wts), 1 if extent < 0.25 * diag else 2)
+            coef = _fit(x, y, np.abs(wts), 1 if extent < 0.1 * diag else 2)
             slope_dir = np.array([1.0, 0.0])
             for j in range(len(segments)):
                 if not free[j] or segments[j].polarity != s0.polarity:
@@ -202,7 +206,7 @@ def _grow(segments: list[_Segment], diag: float, cfg: RidgeConfig) -> list[dict]
                 if gap > max_gap:
                     continue
                 pred = np.polyval(coef, xj)
-                if np.median(np.abs(yj - pred)) > dist_tol + 0.01 * gap:
+                if np.median(np.abs(yj - pred)) > dist_tol + 0.03 * gap:
                     continue
                 # direction of the curve where the segment is
                 xm = float(np.median(xj))
@@ -221,6 +225,57 @@ def _grow(segments: list[_Segment], diag: float, cfg: RidgeConfig) -> list[dict]
             "sigma": np.concatenate([segments[i].sigma for i in members]),
             "polarity": s0.polarity, "u": u, "v": v, "origin": origin,
         })
+    return curves
+
+
+def _curve_xy(curve: dict, u: np.ndarray, v: np.ndarray, origin: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    return (curve["pts"] - origin) @ u, (curve["pts"] - origin) @ v
+
+
+def _merge_curves(curves: list[dict], diag: float, cfg: RidgeConfig) -> list[dict]:
+    """Join pieces of one wire that growing left apart: same polarity, little overlap
+    along the wire, and together still one smooth curve."""
+    def extent(c: dict) -> float:
+        x = (c["pts"] - c["origin"]) @ c["u"]
+        return float(x.max() - x.min())
+
+    curves = [c for c in curves if extent(c) >= 0.04 * diag]  # shorter ones never make a wire
+    curves = sorted(curves, key=lambda c: -len(c["pts"]))
+    merged = True
+    while merged:
+        merged = False
+        for i in range(len(curves)):
+            a = curves[i]
+            xa, _ = _curve_xy(a, a["u"], a["v"], a["origin"])
+            for j in range(i + 1, len(curves)):
+                b = curves[j]
+                if b["polarity"] != a["polarity"] or abs(b["u"] @ a["u"]) < 0.97:
+                    continue
+                xb, yb = _curve_xy(b, a["u"], a["v"], a["origin"])
+                overlap = min(xa.max(), xb.max()) - max(xa.min(), xb.min())
+                if overlap > 0.03 * min(xa.max() - xa.min(), xb.max() - xb.min()):
+                    continue
+                gap = -overlap
+                if gap > cfg.max_gap_frac * diag * 2:
+                    continue
+                pts = np.vstack([a["pts"], b["pts"]])
+                x = (pts - a["origin"]) @ a["u"]
+                y = (pts - a["origin"]) @ a["v"]
+                wts = np.abs(np.concatenate([a["strength"], b["strength"]]))
+                coef = _fit(x, y, wts, 2)
+                res = np.abs(y - np.polyval(coef, x))
+                if np.sqrt(np.mean(res**2)) > cfg.max_residual_px or np.percentile(res, 95) > \
+                        2 * cfg.max_residual_px:
+                    continue
+                curves[i] = {**a, "pts": pts,
+                             "strength": np.concatenate([a["strength"], b["strength"]]),
+                             "sigma": np.concatenate([a["sigma"], b["sigma"]])}
+                del curves[j]
+                merged = True
+                break
+            if merged:
+                break
     return curves
 
 
@@ -267,7 +322,7 @@ def _to_wire(curve: dict, diag: float, thr: float, cfg: RidgeConfig, shape: tupl
     return Wire2D(0, pts, normals_of(pts), conf, width, int(curve["polarity"]))
 
 
-def _suppress_duplicates(wires: list[Wire2D]) -> list[Wire2D]:
+def _suppress_duplicates(wires: list[Wire2D], single_polarity: bool) -> list[Wire2D]:
     """Drop a wire that runs along a stronger one: a broken copy of it, or, of the other
     polarity, the dark gap between two bright wires (or the bright gap between dark ones).
 
@@ -279,6 +334,8 @@ def _suppress_duplicates(wires: list[Wire2D]) -> list[Wire2D]:
     for wi in wires:
         weight[wi.polarity] += wi.confidence * wi.length_px
     major = 1 if weight[1] >= weight[-1] else -1
+    if single_polarity:
+        wires = [wi for wi in wires if wi.polarity == major]
     ranked = sorted(wires, key=lambda wi: (wi.polarity != major, -wi.confidence))
     kept: list[Wire2D] = []
     trees: list[cKDTree] = []
@@ -297,6 +354,72 @@ def _suppress_duplicates(wires: list[Wire2D]) -> list[Wire2D]:
 
 
 def segment_ridge(gray: np.ndarray, cfg: RidgeConfig = RidgeConfig()) -> Wires2D:
+    """Wires of one grey photo. Photos larger than ``cfg.detect_max_px`` are searched on an
+    area-reduced copy (which keeps a thin line's signal to noise) and each wire is then
+    re-centred on the full-size photo."""
+    h, w = gray.shape
+    scale = min(1.0, cfg.detect_max_px / max(h, w))
+    if scale >= 1.0:
+        return _detect(gray, cfg)
+    small = cv2.resize(gray, (max(8, round(w * scale)), max(8, round(h * scale))),
+                       interpolation=cv2.INTER_AREA)
+    found = _detect(small, cfg)
+    sx, sy = w / small.shape[1], h / small.shape[0]
+    wires = []
+    for wi in found.wires:
+        pts = (wi.points_px + 0.5) * [sx, sy] - 0.5
+        pts, width = _refine(gray, _resample(pts, 2.0), wi.polarity, cfg.refine_radius_px * 0.5
+                             * (sx + sy) / 2 + 1.0)
+        if len(pts) < 2:
+            continue
+        wires.append(Wire2D(wi.id, pts, normals_of(pts), wi.confidence,
+                            width if width > 0 else wi.width_px * sx, wi.polarity))
+    out = Wires2D(w, h, wires, len(wires), None, "default")
+    out.strength = out.strength_map()
+    return out
+
+
+def _resample(pts: np.ndarray, step: float) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    if s[-1] <= step:
+        return pts
+    t = np.arange(0.0, s[-1], step)
+    return np.column_stack([np.interp(t, s, pts[:, 0]), np.interp(t, s, pts[:, 1])])
+
+
+def _refine(gray: np.ndarray, pts: np.ndarray, polarity: int, radius: float
+            ) -> tuple[np.ndarray, float]:
+    """Re-centre a polyline on the full-size photo: the extremum of the smoothed intensity
+    profile across the wire (sub-pixel), point by point; points with no clear extremum
+    are dropped. Also returns the median width at half contrast."""
+    normals = normals_of(pts, smooth=8)
+    r = int(np.ceil(radius))
+    offs = np.arange(-r - 3, r + 4, dtype=np.float32)
+    xs = (pts[:, 0:1] + normals[:, 0:1] * offs[None, :]).astype(np.float32)
+    ys = (pts[:, 1:2] + normals[:, 1:2] * offs[None, :]).astype(np.float32)
+    prof = cv2.remap(gray.astype(np.float32), xs, ys, cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)
+    prof = cv2.GaussianBlur(prof, (0, 0), sigmaX=0.8, sigmaY=0.01)
+    sig = prof * (1 if polarity > 0 else -1)  # the wire is the maximum of `sig`
+    inner = slice(3, 3 + 2 * r + 1)
+    k = np.argmax(sig[:, inner], axis=1) + 3
+    rows = np.arange(len(pts))
+    c, lft, rgt = sig[rows, k], sig[rows, k - 1], sig[rows, k + 1]
+    denom = lft - 2 * c + rgt
+    delta = np.divide(0.5 * (lft - rgt), denom, out=np.zeros_like(denom), where=denom < -1e-6)
+    base = 0.5 * (sig[:, 0] + sig[:, -1])
+    contrast = c - base
+    noise = np.median(np.abs(np.diff(sig, axis=1)), axis=1) + 1e-3
+    ok = (contrast > 3 * noise) & (np.abs(delta) <= 0.5)
+    half = sig > (base + 0.5 * contrast)[:, None]
+    width = float(np.median(half[ok].sum(axis=1))) if ok.any() else 0.0
+    centre = offs[k] + delta
+    out = pts + normals * centre[:, None]
+    return out[ok], width
+
+
+def _detect(gray: np.ndarray, cfg: RidgeConfig) -> Wires2D:
     h, w = gray.shape
     diag = float(np.hypot(h, w))
     resp, nx, ny, sig = ridge_response(gray, cfg)
@@ -317,9 +440,11 @@ def segment_ridge(gray: np.ndarray, cfg: RidgeConfig = RidgeConfig()) -> Wires2D
     keep = strong[labels]
     segs = _segments(pts[keep], strength[keep], sig[iy[keep], ix[keep]], strength[keep],
                      labels[keep], cfg)
-    curves = _grow(segs, diag, cfg)
-    wires = [wi for c in curves if (wi := _to_wire(c, diag, high, cfg, (h, w))) is not None]
-    wires = _suppress_duplicates(sorted(wires, key=lambda wi: -wi.confidence))[: cfg.max_wires]
+    curves = _merge_curves(_grow(segs, diag, cfg), diag, cfg)
+    wires = [wi for c in curves if (wi := _to_wire(c, diag, high, cfg, (h, w))) is not None
+             and wi.confidence >= cfg.min_confidence]
+    wires = _suppress_duplicates(sorted(wires, key=lambda wi: -wi.confidence),
+                                 cfg.single_polarity)[: cfg.max_wires]
     # order top to bottom (perpendicular to their mean direction) for stable ids
     wires.sort(key=lambda wi: float(np.median(wi.points_px[:, 1])))
     for i, wi in enumerate(wires):

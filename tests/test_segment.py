@@ -1,0 +1,146 @@
+"""Wire segmentation: against the simulator's exact truth and a real PLD-UAV photo."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from conftest import run_cli
+from process.seg_eval import best_f1, load_pldm_gt
+from process.segment import SegmentConfig, SegmentationError, segment
+from sim.render import Renderer
+from sim.scene import scene_from_dict
+from sim.trajectory import Trajectory
+from sim.world import build_world
+from sim.world_flight import camera_model
+
+PLDM = Path(__file__).resolve().parents[2] / "shared/data/pld-uav-pldm/PLDM"
+
+SKY_SCENE = {
+    "seed": 5,
+    "line": {"start_enu_m": [-60.0, 0.0], "span_lengths_m": [120.0], "pylon_height_m": 22.0,
+             "wires": [{"offset_m": 0.0, "height_m": 14.0, "sag_m": 2.5, "diameter_m": 0.03},
+                       {"offset_m": 0.0, "height_m": 17.0, "sag_m": 2.5, "diameter_m": 0.03},
+                       {"offset_m": 0.0, "height_m": 20.0, "sag_m": 2.5, "diameter_m": 0.03}]},
+    "terrain": {"trees": 0, "buildings": 0, "fences": 0, "roads": 0, "clouds": 0.3},
+    "camera": {"width": 1800, "height": 1200, "focal_px": 1500.0, "tilt_deg": 16.0},
+    "survey": {"kind": "handheld", "height_m": 1.8, "lateral_m": 45.0, "along_start_m": 60.0,
+               "along_end_m": 60.0, "wobble_deg": 0.5},
+}
+
+
+@pytest.fixture(scope="module")
+def sky_photo():
+    scene = scene_from_dict(SKY_SCENE)
+    world = build_world(scene)
+    camera = camera_model(scene)
+    pose = Trajectory(world, 5).camera_pose(3.0)
+    renderer = Renderer(world, camera)
+    truth = []
+    for wire in world.wires:
+        uv, front = camera.project(pose, wire.points_enu_m)
+        ok = front & camera.in_image(np.nan_to_num(uv, nan=-1e9))
+        if ok.sum() > 20:
+            truth.append(uv[ok])
+    return renderer.render(pose), renderer.render(pose, wires=False), truth
+
+
+def dense(curve: np.ndarray) -> np.ndarray:
+    out = [np.linspace(a, b, int(np.ceil(np.linalg.norm(b - a) / 0.2)) + 1)
+           for a, b in zip(curve[:-1], curve[1:])]
+    return np.vstack(out)
+
+
+def test_default_finds_each_wire_within_a_pixel(sky_photo) -> None:
+    img, _, truth = sky_photo
+    assert len(truth) == 3
+    found = segment(img)
+    assert found.count == 3 and len(found.wires) == 3
+    for true in truth:
+        tree = cKDTree(dense(true))
+        # the detected wire closest to this true wire
+        best = min(found.wires, key=lambda w: np.median(tree.query(w.points_px)[0]))
+        d = tree.query(best.points_px)[0]
+        assert np.percentile(d, 95) < 1.0, f"curve off truth: p95 {np.percentile(d, 95):.2f} px"
+        covered = cKDTree(best.points_px).query(true)[0] < 2.0
+        assert covered.mean() > 0.9
+        assert best.polarity == -1  # dark against the sky
+        assert np.allclose(np.linalg.norm(best.normals, axis=1), 1.0)
+        assert 1.0 <= best.width_px <= 6.0
+
+
+def test_paper_method_tracks_the_wires_on_sky(sky_photo) -> None:
+    img, _, truth = sky_photo
+    found = segment(img, SegmentConfig(method="paper"))
+    for true in truth:
+        tree = cKDTree(dense(true))
+        near = [w for w in found.wires if np.median(tree.query(w.points_px)[0]) < 2.0]
+        assert near, "the paper's tracking follows a near-horizontal wire on clear sky"
+
+
+def test_photo_without_wire_gives_none(sky_photo) -> None:
+    _, bare, _ = sky_photo
+    found = segment(bare)
+    assert found.wires == [] and found.count == 0
+    assert int(found.strength_map().max()) == 0
+
+
+@pytest.mark.skipif(not PLDM.exists(), reason="needs ../shared/data")
+def test_real_pldm_photo_matches_its_ground_truth() -> None:
+    img = cv2.imread(str(PLDM / "test/12.jpg"))
+    gt = load_pldm_gt(str(PLDM / "test_gt/12.mat"))
+    default = best_f1([(segment(img), gt)])
+    paper = best_f1([(segment(img, SegmentConfig(method="paper")), gt)])
+    assert default.f1 > 0.8, default
+    assert default.f1 > paper.f1 + 0.3
+
+
+def test_scoring_is_honest() -> None:
+    """Ground truth against itself scores 1; an empty prediction scores 0."""
+    from process.seg_eval import match_counts
+
+    gt = np.zeros((100, 100), bool)
+    gt[50, 10:90] = True
+    assert match_counts(gt, gt) == (80, 80, 80, 80)
+    shifted = np.roll(gt, 5, axis=0)  # 5 px > 0.0075 * 141 px: no match
+    assert match_counts(shifted, gt)[0] == 0
+    assert match_counts(np.zeros_like(gt), gt) == (0, 0, 0, 80)
+
+
+def test_empty_image_is_an_error() -> None:
+    with pytest.raises(SegmentationError, match="empty"):
+        segment(np.zeros((0, 0, 3), np.uint8))
+
+
+def test_segment_command_outputs(tmp_path: Path, sky_photo) -> None:
+    img, _, _ = sky_photo
+    photo = tmp_path / "span.jpg"
+    cv2.imwrite(str(photo), img)
+    out = tmp_path / "out"
+    result = run_cli("segment", str(photo), "-o", str(out))
+    assert result.returncode == 0, result.stderr
+    data = json.loads((out / "span.json").read_text())
+    assert (data["width"], data["height"], data["count"]) == (1800, 1200, 3)
+    wire = data["wires"][0]
+    assert set(wire) >= {"id", "confidence", "width_px", "points_px", "normals"}
+    assert len(wire["points_px"]) == len(wire["normals"]) > 100
+    strength = cv2.imread(str(out / "span.png"), cv2.IMREAD_UNCHANGED)
+    assert strength.shape == (1200, 1800) and strength.dtype == np.uint8 and strength.max() > 0
+    assert cv2.imread(str(out / "span_overlay.jpg")).shape == (1200, 1800, 3)
+
+
+@pytest.mark.parametrize("content,words", [(None, "no such file"), (b"", "empty file"),
+                                           (b"GIF89a not really", "not an image")])
+def test_segment_bad_input_one_line(tmp_path: Path, content, words) -> None:
+    path = tmp_path / "bad.jpg"
+    if content is not None:
+        path.write_bytes(content)
+    result = run_cli("segment", str(path), "-o", str(tmp_path / "o"))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0] and "Traceback" not in result.stderr
