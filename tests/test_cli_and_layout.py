@@ -5,6 +5,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+import pytest
+
 from conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,7 +32,7 @@ def test_dependencies_point_one_way() -> None:
 def test_help_lists_the_subcommands() -> None:
     result = run_cli("--help")
     assert result.returncode == 0
-    for command in ("inspect", "demo"):
+    for command in ("inspect", "demo", "sim", "segment"):
         assert command in result.stdout
 
 
@@ -42,9 +44,12 @@ def test_usage_mistake_is_one_line() -> None:
     assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1
 
 
-def test_demo_writes_a_log_inspect_reads(tmp_path: Path) -> None:
-    result = run_cli("demo", "--out", str(tmp_path / "demo"))
+@pytest.mark.slow
+def test_demo_runs_end_to_end(tmp_path: Path) -> None:
+    result = run_cli("demo", "--out", str(tmp_path / "demo"), timeout=600)
     assert result.returncode == 0, result.stderr
     assert "result:" in result.stdout.splitlines()[-1]
     inspect = run_cli("inspect", str(tmp_path / "demo" / "flight.mcap"))
     assert inspect.returncode == 0 and "Warnings:" not in inspect.stdout
+    overlays = sorted((tmp_path / "demo" / "segmentation").glob("*_overlay.jpg"))
+    assert len(overlays) == 11
