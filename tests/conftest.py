@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -79,3 +80,16 @@ def run_cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str
     """Run the real `wirescan` entry point in a child process."""
     return subprocess.run([sys.executable, "-m", "capture.cli", *args], capture_output=True,
                           text=True, timeout=timeout)
+
+
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+
+
+def shared_data(relative: str) -> Path:
+    """A path in ../shared/data. Missing: a skip on a developer's machine, a failure in CI."""
+    path = SHARED / "data" / relative
+    if not path.exists():
+        if os.environ.get("CI"):
+            pytest.fail(f"{path} is missing: CI must have ../shared beside the checkout")
+        pytest.skip(f"needs {path}")
+    return path

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from conftest import run_cli
+from conftest import run_cli, shared_data
 from process.seg_eval import best_f1, load_pldm_gt
 from process.segment import SegmentConfig, SegmentationError, segment
 from sim.render import Renderer
@@ -19,7 +19,6 @@ from sim.trajectory import Trajectory
 from sim.world import build_world
 from sim.world_flight import camera_model
 
-PLDM = Path(__file__).resolve().parents[2] / "shared/data/pld-uav-pldm/PLDM"
 
 SKY_SCENE = {
     "seed": 5,
@@ -90,8 +89,8 @@ def test_photo_without_wire_gives_none(sky_photo) -> None:
     assert int(found.strength_map().max()) == 0
 
 
-@pytest.mark.skipif(not PLDM.exists(), reason="needs ../shared/data")
 def test_real_pldm_photo_matches_its_ground_truth() -> None:
+    PLDM = shared_data("pld-uav-pldm/PLDM")
     img = cv2.imread(str(PLDM / "test/12.jpg"))
     gt = load_pldm_gt(str(PLDM / "test_gt/12.mat"))
     default = best_f1([(segment(img), gt)])

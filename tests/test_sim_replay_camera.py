@@ -14,13 +14,17 @@ import pytest
 from capture.camera import Camera
 from capture.clock import ScaledClock
 from capture.mavlink_io import connect
-from conftest import run_cli
+from conftest import run_cli, shared_data
 from mavlink_helpers import free_port, scene_trajectory
 from sim.camera import SimCamera
 from sim.replay import ReplayError, recorded_messages, replay
 from sim.world_flight import camera_model
 
-TLOG = Path(__file__).resolve().parents[2] / "shared/data/flightlogs/cuav-cmac-2016-arduplane.tlog"
+
+
+@pytest.fixture
+def tlog() -> Path:
+    return shared_data("flightlogs/cuav-cmac-2016-arduplane.tlog")
 
 
 class Listener:
@@ -51,14 +55,13 @@ class Listener:
         self._thread.join()
 
 
-@pytest.mark.skipif(not TLOG.exists(), reason="needs ../shared/data")
-def test_tlog_replay_reproduces_sequence_and_timing() -> None:
+def test_tlog_replay_reproduces_sequence_and_timing(tlog: Path) -> None:
     """The first 12 s of a real ArduPlane flight at 3x: same messages, same order, same pace."""
-    recorded = [r for r in recorded_messages(TLOG) if r.t_s <= 12.0]
+    recorded = [r for r in recorded_messages(tlog) if r.t_s <= 12.0]
     assert len(recorded) > 5000
     speed = 3.0
     with Listener() as rx:
-        sent = replay(TLOG, f"udpout:127.0.0.1:{rx.port}", speed=speed, end_s=12.0)
+        sent = replay(tlog, f"udpout:127.0.0.1:{rx.port}", speed=speed, end_s=12.0)
     assert sent == len(recorded)
     assert [name for _, name, _ in rx.got] == [r.name for r in recorded]
     for name in ("ATTITUDE", "GLOBAL_POSITION_INT", "SYSTEM_TIME"):
@@ -69,11 +72,10 @@ def test_tlog_replay_reproduces_sequence_and_timing() -> None:
         assert abs(np.median(gaps_got) - np.median(gaps_rec)) < 0.1 * np.median(gaps_rec) + 0.005
 
 
-@pytest.mark.skipif(not TLOG.exists(), reason="needs ../shared/data")
-def test_replay_whole_log_fast_and_bad_input(tmp_path: Path) -> None:
+def test_replay_whole_log_fast_and_bad_input(tmp_path: Path, tlog: Path) -> None:
     with Listener() as rx:
-        sent = replay(TLOG, f"udpout:127.0.0.1:{rx.port}", speed=10.0, end_s=60.0)
-    recorded = Counter(r.name for r in recorded_messages(TLOG) if r.t_s <= 60.0)
+        sent = replay(tlog, f"udpout:127.0.0.1:{rx.port}", speed=10.0, end_s=60.0)
+    recorded = Counter(r.name for r in recorded_messages(tlog) if r.t_s <= 60.0)
     counts = Counter(name for _, name, _ in rx.got)
     assert sent == sum(recorded.values())
     assert counts["ATTITUDE"] >= 0.95 * recorded["ATTITUDE"]  # ~2.5k msg/s into Python
@@ -111,12 +113,12 @@ def test_sim_camera_renders_true_pose_at_exposure() -> None:
     cam.open()
     asked = clock.now_ns()
     f = cam.trigger()
-    assert f.format == "jpeg" and (f.width, f.height) == (1600, 1200)
+    assert f.format == "jpeg" and (f.width, f.height) == (2400, 1800)
     e = cam.exposures[0]
     assert e.true_mid_ns - asked >= 0.05e9  # the latency passed before the exposure
     assert abs(f.mid_exposure_ns - e.true_mid_ns) < 0.01e9
     assert e.reported_mid_ns == f.mid_exposure_ns
     want = traj.camera_pose(e.flight_t_s)
     assert np.allclose(e.pose.position_enu_m, want.position_enu_m)
-    assert cam.calibration().width == 1600
+    assert cam.calibration().width == 2400
     cam.close()
