@@ -59,3 +59,8 @@ class EnuFrame:
 
     def to_geodetic(self, enu_m: np.ndarray) -> tuple[float, float, float]:
         return ecef_to_geodetic(self._r.T @ np.asarray(enu_m, dtype=float) + self._origin)
+
+    def transform_to(self, other: EnuFrame) -> tuple[np.ndarray, np.ndarray]:
+        """(R, t) with ``p_other = R @ p_self + t`` for points of this frame."""
+        R = other._r @ self._r.T
+        return R, other._r @ (self._origin - other._origin)

@@ -93,7 +93,7 @@ class EmulatedAutopilot:
                  faults: Faults | None = None, sysid: int = 1, compid: int = 1,
                  rates_hz: dict[str, float] | None = None, refuse: tuple[str, ...] = (),
                  gnss: telemetry.GnssQuality | None = None, seed: int = 0,
-                 loop: bool = False) -> None:
+                 loop: bool = False, unix_offset_s: float = 0.0) -> None:
         self.trajectory = trajectory
         self.uri = uri
         self.frame = frame
@@ -108,6 +108,7 @@ class EmulatedAutopilot:
         for name in self.refuse:
             self.rates_hz.pop(name, None)
         self.loop = loop  # fly the trajectory again and again
+        self.unix_offset_ns = int(unix_offset_s * 1e9)  # its GNSS UNIX time vs the host's
         self._rng = np.random.default_rng(seed)
         self.sent: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
@@ -210,7 +211,7 @@ class EmulatedAutopilot:
                                         | M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0,
                                         M.MAV_STATE_ACTIVE)
         if name == "SYSTEM_TIME":
-            return mav.system_time_encode(now // 1000, boot_ms)
+            return mav.system_time_encode((now + self.unix_offset_ns) // 1000, boot_ms)
         state = self.trajectory.state(t)
         if name in ("ATTITUDE", "ATTITUDE_QUATERNION"):
             R_err = self._bias

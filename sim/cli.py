@@ -27,6 +27,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     world.add_argument("--seed", type=int, default=None, help="override the scene's seed")
     world.set_defaults(func=run_world)
 
+    fl = simsub.add_parser("fly", help="run the real capture code against the emulator",
+                           description="Fly a scene with the emulated autopilot and simulated "
+                           "camera over real UDP, capture in the loop; writes DIR/flight.mcap "
+                           "and DIR/truth.json.")
+    fl.add_argument("--scene", required=True)
+    fl.add_argument("--out", required=True, metavar="DIR")
+    fl.add_argument("--speed", type=float, default=1.0, help="faster than real time")
+    fl.set_defaults(func=run_fly)
+
     rep = simsub.add_parser("replay", help="play a .tlog or flight log as a live vehicle",
                             description="Play a recording's MAVLink messages to --connect "
                             "with their recorded timing (divided by --speed).")
@@ -112,4 +121,18 @@ def run_autopilot(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             pass
         print(f"sent {sum(ap.sent.values())} messages", file=sys.stderr)
+    return 0
+
+
+def run_fly(args: argparse.Namespace) -> int:
+    from .fly import fly
+
+    start = time.monotonic()
+
+    def progress(text: str) -> None:
+        print(f"[{time.monotonic() - start:6.1f} s] {text}", file=sys.stderr, flush=True)
+
+    log, truth = fly(load_scene(args.scene), Path(args.out), speed=args.speed,
+                     progress=progress)
+    print(f"flight log: {log}\ntruth:      {truth}")
     return 0

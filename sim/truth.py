@@ -88,3 +88,41 @@ def load_truth(path: str | Path) -> dict[str, Any]:
     if data.get("format") != FORMAT:
         raise ValueError(f"{path}: not a wirescan simulator truth file")
     return data
+
+
+def reframe(data: dict[str, Any], R: np.ndarray, t: np.ndarray, origin: dict[str, float]
+            ) -> dict[str, Any]:
+    """The truth expressed in another ``enu`` frame (``p' = R p + t``), e.g. the one a
+    capture run anchored at its first GNSS fix."""
+    from capture.rotations import matrix_to_quat, quat_to_matrix
+
+    def pts(a: Any) -> list:
+        return np.round(np.asarray(a, float) @ R.T + t, 4).tolist()
+
+    out = dict(data)
+    out["origin"] = origin
+    wires = []
+    for w in data["wires"]:
+        w = dict(w)
+        w["points_enu_m"] = pts(w["points_enu_m"])
+        cat = dict(w["catenary"])
+        for key in ("vertex_enu_m", "span_start_enu_m", "span_end_enu_m"):
+            cat[key] = pts(cat[key])
+        w["catenary"] = cat
+        n = R @ np.asarray(w["plane_enu"]["normal_enu"], float)
+        n[2] = 0.0
+        n /= np.linalg.norm(n)
+        w["plane_enu"] = {"normal_enu": np.round(n, 9).tolist(),
+                          "offset_m": round(float(n @ np.asarray(w["points_enu_m"][0])), 4)}
+        wires.append(w)
+    out["wires"] = wires
+    out["pylons"] = [{**p, "base_enu_m": pts(p["base_enu_m"])} for p in data["pylons"]]
+    photos = []
+    for p in data["photos"]:
+        p = dict(p)
+        p["position_enu_m"] = pts(p["position_enu_m"])
+        q = matrix_to_quat(R @ quat_to_matrix(p["q_enu_camera_xyzw"]))
+        p["q_enu_camera_xyzw"] = np.round(q, 8).tolist()
+        photos.append(p)
+    out["photos"] = photos
+    return out

@@ -1,0 +1,228 @@
+"""The MAVLink link to the flight controller, as a camera component.
+
+It announces itself (HEARTBEAT type MAV_TYPE_CAMERA, component
+MAV_COMP_ID_CAMERA, the vehicle's system id once seen), asks for the streams
+capture needs with MAV_CMD_SET_MESSAGE_INTERVAL and falls back when one is
+refused, keeps TIMESYNC going, and hands every received message to its
+listeners. It notices the link going silent and coming back and says so.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from .clock import Clock, SystemClock
+from .mavlink_io import connect, mavlink
+from .timesync import TimeSync
+
+log = logging.getLogger(__name__)
+M = mavlink
+
+# (wanted message, fallback if refused, rate Hz)
+STREAMS = (
+    ("ATTITUDE_QUATERNION", "ATTITUDE", 50.0),
+    ("HIGHRES_IMU", "SCALED_IMU", 50.0),
+    ("GLOBAL_POSITION_INT", None, 10.0),
+    ("GPS_RAW_INT", None, 5.0),
+    ("SYSTEM_TIME", None, 1.0),
+)
+LINK_TIMEOUT_S = 3.0
+
+
+@dataclass
+class LinkStatus:
+    connected: bool = False
+    vehicle_sysid: int | None = None
+    last_heartbeat_host_ns: int = 0
+    losses: int = 0
+    streams: dict[str, str] = field(default_factory=dict)  # message -> "ok"/"refused"/"asked"
+    received: Counter = field(default_factory=Counter)
+
+
+class VehicleLink:
+    """Run with :meth:`start`; listeners get ``(msg, host_ns)`` for every message."""
+
+    def __init__(self, uri: str, *, clock: Clock | None = None,
+                 component: int = M.MAV_COMP_ID_CAMERA,
+                 on_event: Callable[[str, str], None] | None = None) -> None:
+        self.uri = uri
+        self.clock = clock or SystemClock()
+        self.component = component
+        self.timesync = TimeSync()
+        self.status = LinkStatus()
+        self._listeners: list[Callable[[object, int], None]] = []
+        self._on_event = on_event or (lambda level, text: None)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._pending_ts: dict[int, int] = {}
+        self._asked: dict[int, tuple[str, str | None, float, int]] = {}
+        self._send_lock = threading.Lock()
+
+    def add_listener(self, fn: Callable[[object, int], None]) -> None:
+        self._listeners.append(fn)
+
+    def remove_listener(self, fn: Callable[[object, int], None]) -> None:
+        if fn in self._listeners:
+            self._listeners.remove(fn)
+
+    # ------------------------------------------------------------------ life cycle
+    def start(self) -> VehicleLink:
+        self.conn = connect(self.uri, source_system=1, source_component=self.component)
+        self._thread = threading.Thread(target=self._run, name="vehicle-link", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        conn = getattr(self, "conn", None)
+        if conn is not None:
+            conn.close()
+
+    def wait_connected(self, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.status.connected and self.timesync.ready:
+                return True
+            time.sleep(0.02)
+        return False
+
+    # ------------------------------------------------------------------ sending
+    def send(self, msg: object) -> None:
+        with self._send_lock:
+            try:
+                self.conn.mav.send(msg)
+            except OSError as exc:  # link down: the receive side notices and reports it
+                log.debug("send failed: %s", exc)
+
+    def send_statustext(self, severity: int, text: str) -> None:
+        self.send(self.conn.mav.statustext_encode(severity, text[:50].encode()))
+
+    # ------------------------------------------------------------------ loop
+    def _run(self) -> None:
+        next_hb = next_ts = next_check = 0.0
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_hb:
+                self._heartbeat()
+                next_hb = now + 1.0
+            if now >= next_ts:
+                self._timesync_request()
+                next_ts = now + (0.2 if self.timesync.state().samples < 10 else 1.0)
+            if now >= next_check:
+                self._check_link()
+                self._retry_streams()
+                next_check = now + 0.5
+            try:
+                msg = self.conn.recv_match(blocking=True, timeout=0.01)
+            except (OSError, ConnectionError) as exc:
+                log.debug("receive failed: %s", exc)
+                time.sleep(0.05)
+                continue
+            if msg is None or msg.get_type() == "BAD_DATA":
+                continue
+            self._handle(msg, self.clock.now_ns())
+
+    def _heartbeat(self) -> None:
+        if self.status.vehicle_sysid is not None:
+            self.conn.mav.srcSystem = self.status.vehicle_sysid
+        self.send(self.conn.mav.heartbeat_encode(M.MAV_TYPE_CAMERA, M.MAV_AUTOPILOT_INVALID,
+                                                 0, 0, M.MAV_STATE_ACTIVE))
+
+    def _timesync_request(self) -> None:
+        now = self.clock.now_ns()
+        self._pending_ts[now] = now
+        if len(self._pending_ts) > 50:
+            for k in sorted(self._pending_ts)[:-50]:
+                del self._pending_ts[k]
+        self.send(self.conn.mav.timesync_encode(0, now))
+
+    def _check_link(self) -> None:
+        st = self.status
+        if not st.connected:
+            return
+        silent = (self.clock.now_ns() - st.last_heartbeat_host_ns) / 1e9
+        if silent > LINK_TIMEOUT_S:
+            st.connected = False
+            st.losses += 1
+            self._on_event("warning", f"link lost: no heartbeat from the vehicle for "
+                           f"{silent:.1f} s")
+
+    def _handle(self, msg: object, host_ns: int) -> None:
+        kind = msg.get_type()  # type: ignore[attr-defined]
+        st = self.status
+        st.received[kind] += 1
+        if kind == "HEARTBEAT" and msg.type != M.MAV_TYPE_GCS and \
+                msg.autopilot != M.MAV_AUTOPILOT_INVALID:  # type: ignore[attr-defined]
+            st.last_heartbeat_host_ns = host_ns
+            if st.vehicle_sysid is None:
+                st.vehicle_sysid = msg.get_srcSystem()  # type: ignore[attr-defined]
+                self._request_streams()
+            if not st.connected:
+                st.connected = True
+                if st.losses:
+                    self._on_event("info", "link regained")
+                    self._request_streams()
+        elif kind == "TIMESYNC" and msg.tc1 != 0:  # type: ignore[attr-defined]
+            sent = self._pending_ts.pop(msg.ts1, None)  # type: ignore[attr-defined]
+            if sent is not None:
+                self.timesync.add_timesync(sent, msg.tc1, host_ns)  # type: ignore[attr-defined]
+        elif kind == "SYSTEM_TIME":
+            self.timesync.add_system_time(msg.time_unix_usec, msg.time_boot_ms)  # type: ignore
+        elif kind == "COMMAND_ACK":
+            self._ack(msg)
+        for fn in self._listeners:
+            try:
+                fn(msg, host_ns)
+            except Exception:  # one listener's bug must not stop the link
+                log.exception("listener failed on %s", kind)
+
+    # ------------------------------------------------------------------ streams
+    def _request_streams(self) -> None:
+        for wanted, fallback, hz in STREAMS:
+            self._ask(wanted, fallback, hz)
+
+    def _ask(self, name: str, fallback: str | None, hz: float) -> None:
+        msg_id = getattr(M, f"MAVLINK_MSG_ID_{name}")
+        self._asked[msg_id] = (name, fallback, hz, 0)
+        self.status.streams[name] = "asked"
+        self._send_interval(msg_id, hz)
+
+    def _send_interval(self, msg_id: int, hz: float) -> None:
+        target = self.status.vehicle_sysid or 1
+        self.send(self.conn.mav.command_long_encode(
+            target, M.MAV_COMP_ID_AUTOPILOT1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id,
+            1e6 / hz, 0, 0, 0, 0, 0))
+
+    def _retry_streams(self) -> None:
+        for msg_id, (name, fallback, hz, tries) in list(self._asked.items()):
+            if self.status.streams.get(name) != "asked":
+                continue
+            if tries >= 3:  # an autopilot that never ACKs: take what it sends
+                self.status.streams[name] = "no answer"
+                continue
+            self._asked[msg_id] = (name, fallback, hz, tries + 1)
+            self._send_interval(msg_id, hz)
+
+    def _ack(self, msg: object) -> None:
+        if msg.command != M.MAV_CMD_SET_MESSAGE_INTERVAL:  # type: ignore[attr-defined]
+            return
+        # which request? the ACK does not say: take the oldest one still waiting
+        for msg_id, (name, fallback, hz, _) in self._asked.items():
+            if self.status.streams.get(name) == "asked":
+                break
+        else:
+            return
+        if msg.result == M.MAV_RESULT_ACCEPTED:  # type: ignore[attr-defined]
+            self.status.streams[name] = "ok"
+        else:
+            self.status.streams[name] = "refused"
+            if fallback is not None:
+                self._on_event("info", f"{name} refused by the autopilot; using {fallback}")
+                self._ask(fallback, None, hz)

@@ -1,0 +1,109 @@
+"""The autopilot's clock on the host's timeline.
+
+MAVLink TIMESYNC: we send ``tc1 = 0, ts1 = host ns``; the autopilot answers
+``tc1 = its boot clock (ns), ts1 = ours``. The round trip bounds the error;
+the samples with the shortest round trips, fitted with a line over a window,
+give offset and drift. Without TIMESYNC answers, SYSTEM_TIME (the
+autopilot's UNIX time with its boot time) is the fallback, trusting the
+autopilot's UNIX time to be the host's.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class SyncState:
+    source: str  # "timesync", "system_time" or "none"
+    samples: int
+    rtt_ms: float | None  # median round trip of the samples used
+    drift_ppm: float
+
+
+class TimeSync:
+    """Maps host ns <-> autopilot boot ns; thread-safe; feed it samples as they come."""
+
+    def __init__(self, window: int = 60) -> None:
+        self._lock = threading.Lock()
+        self._ts: deque[tuple[int, int, int]] = deque(maxlen=window)  # (host_mid, boot, rtt)
+        self._st: deque[tuple[int, int]] = deque(maxlen=window)  # (host, boot) from SYSTEM_TIME
+        self._fit: tuple[float, float, int] | None = None  # boot = a + b * (host - h0)
+        self._source = "none"
+
+    # ------------------------------------------------------------------ samples
+    def add_timesync(self, sent_host_ns: int, boot_ns: int, received_host_ns: int) -> None:
+        rtt = received_host_ns - sent_host_ns
+        if rtt < 0 or rtt > 1_000_000_000:
+            return  # a reply to somebody else's request, or far too late to be useful
+        with self._lock:
+            self._ts.append(((sent_host_ns + received_host_ns) // 2, boot_ns, rtt))
+            self._refit()
+
+    def add_system_time(self, unix_us: int, boot_ms: int) -> None:
+        if unix_us <= 0:
+            return  # no GNSS time yet
+        with self._lock:
+            self._st.append((unix_us * 1000, boot_ms * 1_000_000))
+            if not self._ts:
+                self._refit()
+
+    def _refit(self) -> None:
+        if self._ts:
+            data = np.array(self._ts, dtype=np.float64)
+            rtts = data[:, 2]
+            keep = rtts <= np.percentile(rtts, 50) + 1e5  # the best half, plus 0.1 ms
+            host, boot = data[keep, 0], data[keep, 1]
+            self._source = "timesync"
+        elif self._st:
+            data = np.array(self._st, dtype=np.float64)
+            host, boot = data[:, 0], data[:, 1]
+            self._source = "system_time"
+        else:
+            return
+        h0 = int(host[0])
+        x = host - h0
+        if len(x) >= 3 and x.max() - x.min() > 2e9:  # drift only over a long enough window
+            b, a = np.polyfit(x, boot, 1)
+            if abs(b - 1) > 1e-3:  # nonsense (a clock jump inside the window): offset only
+                b, a = 1.0, float(np.median(boot - x))
+        else:
+            b, a = 1.0, float(np.median(boot - x))
+        self._fit = (float(a), float(b), h0)
+        if len(self._ts) > 5 and self._source == "timesync":
+            # a clock jump: recent samples disagree with the fit by far more than their rtt
+            last_host, last_boot, last_rtt = self._ts[-1]
+            pred = a + b * (last_host - h0)
+            if abs(pred - last_boot) > max(10 * last_rtt, 5e6):
+                self._ts.clear()
+                self._ts.append((last_host, last_boot, last_rtt))
+                self._fit = (float(last_boot), 1.0, int(last_host))
+
+    # ------------------------------------------------------------------ mapping
+    @property
+    def ready(self) -> bool:
+        return self._fit is not None
+
+    def boot_ns(self, host_ns: int) -> int:
+        with self._lock:
+            if self._fit is None:
+                raise RuntimeError("no time sync with the autopilot yet")
+            a, b, h0 = self._fit
+        return int(a + b * (host_ns - h0))
+
+    def host_ns(self, boot_ns: int) -> int:
+        with self._lock:
+            if self._fit is None:
+                raise RuntimeError("no time sync with the autopilot yet")
+            a, b, h0 = self._fit
+        return int(h0 + (boot_ns - a) / b)
+
+    def state(self) -> SyncState:
+        with self._lock:
+            rtt = float(np.median([s[2] for s in self._ts]) / 1e6) if self._ts else None
+            b = self._fit[1] if self._fit else 1.0
+            return SyncState(self._source, len(self._ts) or len(self._st), rtt, (b - 1) * 1e6)
