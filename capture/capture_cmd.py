@@ -85,9 +85,6 @@ def mount_from(cfg: dict[str, Any]) -> CameraMount:
 def run(args: argparse.Namespace) -> int:
     cfg = load_config(args.config)
     trigger = Trigger.parse(args.trigger)
-    if trigger.kind == "mavlink":
-        raise WirescanError("--trigger mavlink (the MAVLink camera protocol) is not implemented "
-                            "yet; use interval:… or distance:…")
     clock = SystemClock()
     if args.camera not in camera_names():
         raise WirescanError(f"no camera backend {args.camera!r}; available: "

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .camera import Camera, CameraBusy, CameraError
+from .camera_protocol import CameraProtocol
 from .clock import Clock
 from .errors import WriterClosed, WriterQueueFull
 from .flightlog import CameraMount, FlightLogWriter, Origin
@@ -88,7 +89,8 @@ class CaptureSession:
         self._fix_ok: bool | None = None
         self._distance_m = 0.0
         self._last_xy: np.ndarray | None = None
-        self._last_att = None
+        self.disk_low = False
+        self.protocol = None  # the MAVLink camera protocol, set up in run()
 
     # ------------------------------------------------------------------ life cycle
     def run(self, duration_s: float | None = None) -> None:
@@ -104,9 +106,12 @@ class CaptureSession:
                 w.write_calibration(self.camera.calibration())
                 self.link._on_event = self.event
                 self.link.add_listener(self._on_message)
+                self.protocol = CameraProtocol(self.link, self)
+                self.link.add_listener(self.protocol)
                 end = None if duration_s is None else time.monotonic() + duration_s
                 next_shot = None
                 next_disk = 0.0
+                remote: list = [None, 0, 0]  # interval ns, photos left (0: until stopped), next
                 while not self._stop.is_set() and (end is None or time.monotonic() < end):
                     if time.monotonic() >= next_disk:
                         if not self._check_disk():
@@ -115,6 +120,7 @@ class CaptureSession:
                     if not self._ready():
                         time.sleep(0.01)
                         continue
+                    self._remote(remote)
                     if self.trigger.kind == "interval":
                         now = self.clock.now_ns()
                         if next_shot is None or now >= next_shot:
@@ -128,9 +134,39 @@ class CaptureSession:
                         break
                     time.sleep(0.002)
                 self.link.remove_listener(self._on_message)
+                self.link.remove_listener(self.protocol)
         finally:
             self.link.remove_listener(self._on_message)
+            if self.protocol is not None:
+                self.link.remove_listener(self.protocol)
             self.camera.close()
+
+    def _remote(self, remote: list) -> None:
+        """Photos asked for over MAVLink: single shots and interval captures."""
+        assert self.protocol is not None
+        while True:
+            try:
+                req = self.protocol.requests.get_nowait()
+            except Exception:
+                break
+            if req.stop:
+                remote[:] = [None, 0, 0]
+            elif req.interval_s <= 0:
+                self.take_photo()
+            else:
+                remote[:] = [int(req.interval_s * 1e9), req.count, self.clock.now_ns()]
+        if remote[0] is not None and self.clock.now_ns() >= remote[2]:
+            self.take_photo()
+            remote[2] += remote[0]
+            if remote[1] > 0:
+                remote[1] -= 1
+                if remote[1] == 0:
+                    remote[:] = [None, 0, 0]
+                    self.protocol.capturing_interval_s = 0.0
+
+    @property
+    def ready(self) -> bool:
+        return self._ready()
 
     def stop(self) -> None:
         self._stop.set()
@@ -162,9 +198,13 @@ class CaptureSession:
         except (WriterQueueFull, WriterClosed) as exc:
             self.stats.dropped += 1
             self.event("error", f"photo {self._seq} not recorded: {exc}")
+            if self.protocol is not None:
+                self.protocol.image_captured(record, False)
             return False
         self._seq += 1
         self.stats.photos += 1
+        if self.protocol is not None:
+            self.protocol.image_captured(record, True)
         return True
 
     # ------------------------------------------------------------------ telemetry
@@ -254,6 +294,7 @@ class CaptureSession:
 
             raise WirescanError(text.replace("; triggering stopped", ": not starting"))
         self.event("error", text)
+        self.disk_low = True
         return False
 
     def status_line(self) -> str:

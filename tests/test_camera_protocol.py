@@ -1,0 +1,130 @@
+"""Ground stations trigger capture through the MAVLink camera protocol.
+
+The client side is real third-party code: MAVSDK's Camera plugin (and pymavlink
+for the older DO_DIGICAM_CONTROL), over UDP on 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from capture.cameras import PatternCamera
+from capture.clock import SystemClock
+from capture.flightlog import CameraMount, FlightLog
+from capture.link import VehicleLink
+from capture.mavlink_io import connect, mavlink as M
+from capture.recorder import CaptureSession, Trigger
+from mavlink_helpers import free_port, scene_trajectory, wait_for
+from sim.autopilot import EmulatedAutopilot
+
+
+class Rig:
+    """Autopilot -> capture (listening on `port`); ground stations send to `port` too."""
+
+    def __init__(self, out: Path, seconds: float = 14.0) -> None:
+        scene, world, traj, frame = scene_trajectory()
+        self.port = free_port()
+        clock = SystemClock()
+        self.ap = EmulatedAutopilot(traj, f"udpout:127.0.0.1:{self.port}", frame=frame, loop=True)
+        self.link = VehicleLink(f"udpin:127.0.0.1:{self.port}", clock=clock)
+        self.session = CaptureSession(self.link, PatternCamera({}, clock), out, clock=clock,
+                                      trigger=Trigger("mavlink"),
+                                      mount=CameraMount((0.5, 0.5, 0.5, 0.5)))
+        self.seconds = seconds
+        self.thread = threading.Thread(target=self.session.run, args=(seconds,))
+
+    def __enter__(self) -> Rig:
+        self.ap.start()
+        self.link.start()
+        assert self.link.wait_connected(10)
+        self.thread.start()
+        end = time.monotonic() + 10
+        while not self.session.ready and time.monotonic() < end:
+            time.sleep(0.05)
+        assert self.session.ready
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.session.stop()
+        self.thread.join(timeout=30)
+        self.link.stop()
+        self.ap.stop()
+
+
+@pytest.mark.slow
+def test_mavsdk_discovers_and_triggers_the_camera(tmp_path: Path) -> None:
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.camera import Camera
+
+    with Rig(tmp_path) as rig:
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        sdk.add_any_connection(f"udpout://127.0.0.1:{rig.port}")
+        system = None
+        end = time.monotonic() + 15
+        while time.monotonic() < end and system is None:
+            for s in sdk.get_systems():
+                if s.has_camera():
+                    system = s
+            time.sleep(0.2)
+        assert system is not None, "MAVSDK did not discover the camera component"
+        camera = Camera(system)
+        infos = []
+        camera.subscribe_capture_info(lambda info, ud: infos.append(info))
+        end = time.monotonic() + 10
+        while time.monotonic() < end and not camera.camera_list().cameras:
+            time.sleep(0.2)
+        cid = camera.camera_list().cameras[0].component_id
+        assert cid == M.MAV_COMP_ID_CAMERA
+        camera.take_photo(cid)
+        camera.take_photo(cid)
+        end = time.monotonic() + 5
+        while time.monotonic() < end and len(infos) < 2:
+            time.sleep(0.1)
+        assert len(infos) >= 2
+        assert infos[0].is_success and infos[1].index == infos[0].index + 1
+        assert abs(infos[0].position.latitude_deg - 43.72) < 0.01
+        sdk.destroy()
+    log = FlightLog.open(tmp_path / "flight.mcap")
+    assert len(log.photos) == len(infos) and all(p for p in log.captures)
+
+
+def test_digicam_control_and_interval_capture(tmp_path: Path) -> None:
+    with Rig(tmp_path) as rig:
+        gcs = connect(f"udpout:127.0.0.1:{rig.port}", source_system=255, source_component=190)
+        gcs.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        gcs.mav.command_long_send(1, M.MAV_COMP_ID_CAMERA, M.MAV_CMD_DO_DIGICAM_CONTROL, 0,
+                                  0, 0, 0, 0, 1, 0, 0)
+        ack = wait_for(gcs, "COMMAND_ACK", cond=lambda m: m.command == 203)
+        assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+        shot = wait_for(gcs, "CAMERA_IMAGE_CAPTURED")
+        assert shot is not None and shot.image_index == 0 and shot.capture_result == 1
+        # single capture with a sequence number, sent twice: one photo
+        for _ in range(2):
+            gcs.mav.command_long_send(1, M.MAV_COMP_ID_CAMERA, M.MAV_CMD_IMAGE_START_CAPTURE, 0,
+                                      0, 0, 1, 7, 0, 0, 0)
+            assert wait_for(gcs, "COMMAND_ACK", cond=lambda m: m.command == 2000).result == 0
+        # interval capture of 3 photos
+        gcs.mav.command_long_send(1, M.MAV_COMP_ID_CAMERA, M.MAV_CMD_IMAGE_START_CAPTURE, 0,
+                                  0, 0.3, 3, 0, 0, 0, 0)
+        assert wait_for(gcs, "COMMAND_ACK", cond=lambda m: m.command == 2000).result == 0
+        seen = []
+        end = time.monotonic() + 5
+        while time.monotonic() < end and len(seen) < 4:
+            m = wait_for(gcs, "CAMERA_IMAGE_CAPTURED", timeout=1)
+            if m is not None:
+                seen.append(m.image_index)
+        assert seen == [1, 2, 3, 4]
+        for msg_id, name in ((259, "CAMERA_INFORMATION"), (260, "CAMERA_SETTINGS"),
+                             (261, "STORAGE_INFORMATION"), (262, "CAMERA_CAPTURE_STATUS")):
+            gcs.mav.command_long_send(1, M.MAV_COMP_ID_CAMERA, M.MAV_CMD_REQUEST_MESSAGE, 0,
+                                      msg_id, 0, 0, 0, 0, 0, 0)
+            assert wait_for(gcs, "COMMAND_ACK", cond=lambda m: m.command == 512).result == 0
+            assert wait_for(gcs, name) is not None, name
+        info = wait_for(gcs, "CAMERA_INFORMATION") or None
+        del info
+    log = FlightLog.open(tmp_path / "flight.mcap")
+    assert len(log.photos) == 5
