@@ -175,6 +175,8 @@ class VehicleLink:
                 self.timesync.add_timesync(sent, msg.tc1, host_ns)  # type: ignore[attr-defined]
         elif kind == "SYSTEM_TIME":
             self.timesync.add_system_time(msg.time_unix_usec, msg.time_boot_ms)  # type: ignore
+        elif kind in ("ATTITUDE", "ATTITUDE_QUATERNION"):
+            self.timesync.add_arrival(msg.time_boot_ms * 1_000_000, host_ns)  # type: ignore
         elif kind == "COMMAND_ACK":
             self._ack(msg)
         for fn in self._listeners:

@@ -99,6 +99,10 @@ class TelemetryBuffers:
             while self._fixes and self._fixes[0].boot_ns < boot_ns - self._keep_ns:
                 self._fixes.popleft()
 
+    def newest_attitude_ns(self) -> int | None:
+        with self._lock:
+            return self._att_t[-1] if self._att_t else None
+
     def latest_fix(self) -> Fix | None:
         with self._lock:
             return self._fixes[-1] if self._fixes else None

@@ -189,6 +189,7 @@ class CaptureSession:
             return False
         stamp = frame.mid_exposure_ns
         boot = self.link.timesync.boot_ns(stamp)
+        self._wait_for_attitude_after(boot)
         record = capture_record(self._seq, stamp, boot, self.buffers, self.frame, self.mount,
                                 self.prior, {"exposure_s": frame.exposure_s,
                                              "sync": self.link.timesync.state().source})
@@ -206,6 +207,16 @@ class CaptureSession:
         if self.protocol is not None:
             self.protocol.image_captured(record, True)
         return True
+
+    def _wait_for_attitude_after(self, boot_ns: int, timeout_s: float = 1.0) -> None:
+        """Interpolate, not extrapolate: wait until a sample after the exposure has arrived
+        (the link delivers it a little later); on timeout the prior says how stale it is."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            newest = self.buffers.newest_attitude_ns()
+            if newest is not None and newest >= boot_ns:
+                return
+            time.sleep(0.002)
 
     # ------------------------------------------------------------------ telemetry
     def _on_message(self, msg: object, host_ns: int) -> None:

@@ -5,7 +5,10 @@ MAVLink TIMESYNC: we send ``tc1 = 0, ts1 = host ns``; the autopilot answers
 the samples with the shortest round trips, fitted with a line over a window,
 give offset and drift. Without TIMESYNC answers, SYSTEM_TIME (the
 autopilot's UNIX time with its boot time) is the fallback, trusting the
-autopilot's UNIX time to be the host's.
+autopilot's UNIX time to be the host's; before that, the arrival times of
+timestamped telemetry (the smallest host-minus-boot difference in a window,
+i.e. the least delayed message) — which also serves a replayed recording,
+whose SYSTEM_TIME belongs to the day it was flown.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class SyncState:
-    source: str  # "timesync", "system_time" or "none"
+    source: str  # "timesync", "arrival", "system_time" or "none"
     samples: int
     rtt_ms: float | None  # median round trip of the samples used
     drift_ppm: float
@@ -32,6 +35,7 @@ class TimeSync:
         self._lock = threading.Lock()
         self._ts: deque[tuple[int, int, int]] = deque(maxlen=window)  # (host_mid, boot, rtt)
         self._st: deque[tuple[int, int]] = deque(maxlen=window)  # (host, boot) from SYSTEM_TIME
+        self._arrival: deque[tuple[int, int]] = deque(maxlen=200)  # (host rx, boot)
         self._fit: tuple[float, float, int] | None = None  # boot = a + b * (host - h0)
         self._source = "none"
 
@@ -52,7 +56,23 @@ class TimeSync:
             if not self._ts:
                 self._refit()
 
+    def add_arrival(self, boot_ns: int, received_host_ns: int) -> None:
+        """A timestamped telemetry message received at ``received_host_ns``."""
+        with self._lock:
+            if self._arrival and boot_ns < self._arrival[-1][1] - 1_000_000_000:
+                self._arrival.clear()  # the autopilot rebooted or its clock jumped
+            self._arrival.append((received_host_ns, boot_ns))
+            if not self._ts:
+                self._refit()
+
     def _refit(self) -> None:
+        if not self._ts and self._arrival:
+            data = np.array(self._arrival, dtype=np.float64)
+            offset = float(np.min(data[:, 0] - data[:, 1]))  # least delayed message
+            h0 = int(data[-1, 0])
+            self._fit = (float(h0 - offset), 1.0, h0)
+            self._source = "arrival"
+            return
         if self._ts:
             data = np.array(self._ts, dtype=np.float64)
             rtts = data[:, 2]

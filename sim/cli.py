@@ -43,8 +43,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     rep.add_argument("--connect", required=True, metavar="URI",
                      help="where to send, e.g. udpout:127.0.0.1:14550")
     rep.add_argument("--speed", type=float, default=1.0, help="1 = recorded speed")
+    rep.add_argument("--start", type=float, default=0.0,
+                     help="begin this many seconds into the recording")
     rep.add_argument("--duration", type=float, default=None,
-                     help="replay only the first this many seconds of the recording")
+                     help="replay only this many seconds of the recording")
     rep.add_argument("--include-gcs", action="store_true",
                      help="also replay the ground station's messages (system id 255)")
     rep.set_defaults(func=run_replay)
@@ -92,7 +94,8 @@ def run_replay(args: argparse.Namespace) -> int:
               flush=True)
 
     sent = replay(args.file, args.connect, speed=args.speed, include_gcs=args.include_gcs,
-                  end_s=args.duration, progress=progress)
+                  start_s=args.start, end_s=None if args.duration is None else
+                  args.start + args.duration, progress=progress)
     print(f"replayed {sent} messages from {args.file}")
     return 0
 

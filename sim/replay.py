@@ -117,11 +117,11 @@ def _from_flight_log(path: Path, include_gcs: bool) -> Iterator[Recorded]:
 
 
 def replay(path: str | Path, uri: str, *, speed: float = 1.0, include_gcs: bool = False,
-           end_s: float | None = None,
+           start_s: float = 0.0, end_s: float | None = None,
            progress: Callable[[float, int], None] | None = None) -> int:
     """Send the recording to ``uri`` with its timing divided by ``speed``; return the count.
 
-    ``end_s`` stops after that many seconds of the recording.
+    Only the part of the recording from ``start_s`` to ``end_s`` (seconds) is played.
     """
     if speed <= 0:
         raise ReplayError("speed must be positive")
@@ -131,9 +131,11 @@ def replay(path: str | Path, uri: str, *, speed: float = 1.0, include_gcs: bool 
     last_report = 0.0
     try:
         for rec in recorded_messages(path, include_gcs=include_gcs):
+            if rec.t_s < start_s:
+                continue
             if end_s is not None and rec.t_s > end_s:
                 break
-            wait = start + rec.t_s / speed - time.monotonic()
+            wait = start + (rec.t_s - start_s) / speed - time.monotonic()
             if wait > 0:
                 time.sleep(wait)
             try:
