@@ -20,8 +20,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
 VENV = ROOT / ".venv"
-# One environment for both tasks: the demo's needs plus pytest.
-EXTRAS = "process,test"
+# One environment for both tasks: the demo's needs, pytest, and the companion extras
+# (depthai, mavsdk) whose code paths the tests exercise.
+EXTRAS = "process,test,companion"
 TASKS = ("demo", "test")
 
 

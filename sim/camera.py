@@ -83,3 +83,24 @@ class SimCamera:
 
     def close(self) -> None:
         self._renderer = None
+
+
+def from_settings(settings: dict, clock: Clock) -> SimCamera:
+    """`wirescan capture --camera sim`: ``[camera] scene = NAME``, ``flight_start_ns`` = when
+    the emulated autopilot's survey began (it prints it), optional ``latency_s``."""
+    from capture.camera import CameraError
+
+    from .scene import load_scene
+    from .world import build_world
+    from .world_flight import camera_model
+
+    unknown = sorted(set(settings) - {"scene", "flight_start_ns", "latency_s", "seed"})
+    if unknown or "scene" not in settings or "flight_start_ns" not in settings:
+        raise CameraError("the sim camera needs [camera] scene and flight_start_ns"
+                          + (f" (unknown: {', '.join(unknown)})" if unknown else ""))
+    scene = load_scene(settings["scene"])
+    traj = Trajectory(build_world(scene), scene.seed)
+    return SimCamera(traj, camera_model(scene), scene.camera, clock,
+                     int(settings["flight_start_ns"]),
+                     latency_s=float(settings.get("latency_s", 0.05)),
+                     seed=int(settings.get("seed", scene.seed)))

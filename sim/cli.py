@@ -114,7 +114,8 @@ def run_autopilot(args: argparse.Namespace) -> int:
     with EmulatedAutopilot(traj, args.connect, frame=EnuFrame(*scene.origin), clock=clock,
                            loop=args.loop) as ap:
         print(f"emulated autopilot flying {scene.name!r} ({traj.duration_s:.0f} s) on "
-              f"{args.connect}; Ctrl-C stops", file=sys.stderr, flush=True)
+              f"{args.connect}; flight_start_ns = {ap.flight_start_ns}; Ctrl-C stops",
+              file=sys.stderr, flush=True)
         end = None if args.duration is None else time.monotonic() + args.duration
         try:
             while end is None or time.monotonic() < end:
