@@ -15,7 +15,7 @@ from .cameras import camera_names, make_camera
 from .clock import SystemClock
 from .errors import WirescanError
 from .flightlog import CameraMount
-from .link import VehicleLink
+from .link import VehicleLink, load_signing_key
 from .pose_prior import PriorConfig
 from .recorder import CaptureSession, Trigger
 from .rotations import R_BODY_CAMERA_FORWARD, axis_angle_matrix, matrix_to_quat
@@ -45,6 +45,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--config", metavar="FILE", help="TOML: [mount], [camera], [prior], "
                    "[recording]")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing key (64 hex digits or a passphrase); unsigned "
+                   "commands are then refused")
     p.add_argument("--link-timeout", type=float, default=30.0,
                    help="give up if no vehicle is heard within this many seconds")
     p.set_defaults(func=run)
@@ -90,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
         raise WirescanError(f"no camera backend {args.camera!r}; available: "
                             f"{', '.join(camera_names())}")
     camera = make_camera(args.camera, cfg.get("camera", {}), clock)
-    link = VehicleLink(args.connect, clock=clock).start()
+    key = load_signing_key(args.signing_key) if args.signing_key else None
+    link = VehicleLink(args.connect, clock=clock, signing_key=key).start()
     prior = PriorConfig(**cfg.get("prior", {}))
     session = CaptureSession(link, camera, Path(args.out), clock=clock, trigger=trigger,
                              mount=mount_from(cfg), prior=prior,

@@ -49,8 +49,10 @@ class VehicleLink:
 
     def __init__(self, uri: str, *, clock: Clock | None = None,
                  component: int = M.MAV_COMP_ID_CAMERA,
-                 on_event: Callable[[str, str], None] | None = None) -> None:
+                 on_event: Callable[[str, str], None] | None = None,
+                 signing_key: bytes | None = None) -> None:
         self.uri = uri
+        self.signing_key = signing_key
         self.clock = clock or SystemClock()
         self.component = component
         self.timesync = TimeSync()
@@ -73,6 +75,10 @@ class VehicleLink:
     # ------------------------------------------------------------------ life cycle
     def start(self) -> VehicleLink:
         self.conn = connect(self.uri, source_system=1, source_component=self.component)
+        if self.signing_key is not None:
+            # sign what we send; of what arrives unsigned, take telemetry but no command
+            self.conn.setup_signing(self.signing_key, sign_outgoing=True,
+                                    allow_unsigned_callback=_unsigned_allowed)
         self._thread = threading.Thread(target=self._run, name="vehicle-link", daemon=True)
         self._thread.start()
         return self
@@ -228,3 +234,32 @@ class VehicleLink:
             if fallback is not None:
                 self._on_event("info", f"{name} refused by the autopilot; using {fallback}")
                 self._ask(fallback, None, hz)
+
+
+UNSIGNED_REFUSED = {M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT}
+
+
+def _unsigned_allowed(mav: object, msg_id: int) -> bool:
+    return msg_id not in UNSIGNED_REFUSED
+
+
+def load_signing_key(path: str) -> bytes:
+    """A MAVLink 2 signing key from a file: 64 hex digits, or a passphrase (SHA-256 of it,
+    as MAVProxy's ``signing setup`` does)."""
+    import hashlib
+    from pathlib import Path
+
+    from .errors import WirescanError
+
+    try:
+        text = Path(path).read_text().strip()
+    except OSError as exc:
+        raise WirescanError(f"{path}: cannot read signing key: {exc.strerror}") from None
+    if not text:
+        raise WirescanError(f"{path}: the signing key file is empty")
+    try:
+        if len(text) == 64:
+            return bytes.fromhex(text)
+    except ValueError:
+        pass
+    return hashlib.sha256(text.encode()).digest()

@@ -39,7 +39,8 @@ def free_udp_port() -> int:
 
 def fly(scene: Scene, out_dir: Path, *, speed: float = 1.0, faults: Faults | None = None,
         boot_offset_s: float = 321.0, unix_offset_s: float = 0.15, latency_s: float = 0.04,
-        progress: Callable[[str], None] = print, session_hook=None) -> tuple[Path, Path]:
+        progress: Callable[[str], None] = print, session_hook=None,
+        trigger: Trigger | None = None) -> tuple[Path, Path]:
     """Fly ``scene`` with capture in the loop; return (flight.mcap, truth.json)."""
     world = build_world(scene)
     traj = Trajectory(world, scene.seed)
@@ -58,7 +59,8 @@ def fly(scene: Scene, out_dir: Path, *, speed: float = 1.0, faults: Faults | Non
     s = scene.survey
     period = s.photo_interval_s or s.photo_spacing_m / s.speed_m_s
     mount = camera_mount(traj)
-    session = CaptureSession(link, cam, out_dir, clock=clock, trigger=Trigger("interval", period),
+    session = CaptureSession(link, cam, out_dir, clock=clock,
+                             trigger=trigger or Trigger("interval", period),
                              mount=mount, max_photos=len(traj.photo_times_s),
                              min_free_bytes=50_000_000)
     if session_hook is not None:
@@ -72,7 +74,7 @@ def fly(scene: Scene, out_dir: Path, *, speed: float = 1.0, faults: Faults | Non
             clock.sleep(max(0.0, (start - clock.now_ns()) / 1e9 + LEAD_S - latency_s))
             progress(f"flying {scene.name!r}: {len(traj.photo_times_s)} photos every "
                      f"{period:.1f} s at {speed:g}x")
-            stop_at = time.monotonic() + (traj.pass_s + 2 * period) / speed + 30
+            stop_at = time.monotonic() + (traj.pass_s + 2 * period) / speed + 5
             done = threading.Event()
 
             def watch() -> None:

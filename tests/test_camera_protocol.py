@@ -128,3 +128,23 @@ def test_digicam_control_and_interval_capture(tmp_path: Path) -> None:
         del info
     log = FlightLog.open(tmp_path / "flight.mcap")
     assert len(log.photos) == 5
+
+
+def test_signing_refuses_unsigned_commands(tmp_path: Path) -> None:
+    key = bytes(range(32))
+    rig = Rig(tmp_path, seconds=10.0)
+    rig.link.signing_key = key
+    with rig:
+        unsigned = connect(f"udpout:127.0.0.1:{rig.port}", source_system=255,
+                           source_component=190)
+        unsigned.mav.command_long_send(1, M.MAV_COMP_ID_CAMERA, M.MAV_CMD_DO_DIGICAM_CONTROL,
+                                       0, 0, 0, 0, 0, 1, 0, 0)
+        assert wait_for(unsigned, "COMMAND_ACK", timeout=1.5) is None  # dropped, not answered
+        signed = connect(f"udpout:127.0.0.1:{rig.port}", source_system=254, source_component=190)
+        signed.setup_signing(key, sign_outgoing=True)
+        signed.mav.command_long_send(1, M.MAV_COMP_ID_CAMERA, M.MAV_CMD_DO_DIGICAM_CONTROL,
+                                     0, 0, 0, 0, 0, 1, 0, 0)
+        ack = wait_for(signed, "COMMAND_ACK", cond=lambda m: m.command == 203)
+        assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+        assert wait_for(signed, "CAMERA_IMAGE_CAPTURED") is not None
+    assert len(FlightLog.open(tmp_path / "flight.mcap").photos) == 1

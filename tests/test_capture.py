@@ -130,3 +130,16 @@ def test_config_unknown_key_is_an_error(tmp_path: Path) -> None:
     result = run_cli("capture", "--connect", "udpin:127.0.0.1:9", "--camera", "pattern",
                      "--trigger", "every:2", "--out", str(tmp_path / "o"))
     assert result.returncode == 2 and "interval:2s" in result.stderr
+
+
+@pytest.mark.slow
+def test_distance_trigger(tmp_path: Path) -> None:
+    from capture.recorder import Trigger
+
+    scene = small_scene()
+    fly(scene, tmp_path, speed=2.0, trigger=Trigger("distance", 10.0), progress=lambda s: None)
+    log = FlightLog.open(tmp_path / "flight.mcap")
+    pos = np.array([c.position_enu_m for c in log.captures])
+    steps = np.linalg.norm(np.diff(pos[:, :2], axis=0), axis=1)
+    assert len(pos) >= 5  # a 60 m pass
+    assert np.all(np.abs(steps - 10.0) < 1.5), steps
