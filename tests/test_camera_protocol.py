@@ -18,7 +18,7 @@ from capture.flightlog import CameraMount, FlightLog
 from capture.link import VehicleLink
 from capture.mavlink_io import connect, mavlink as M
 from capture.recorder import CaptureSession, Trigger
-from mavlink_helpers import free_port, scene_trajectory, wait_for
+from mavlink_helpers import collect, free_port, scene_trajectory, wait_for
 from sim.autopilot import EmulatedAutopilot
 
 
@@ -148,3 +148,29 @@ def test_signing_refuses_unsigned_commands(tmp_path: Path) -> None:
         assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
         assert wait_for(signed, "CAMERA_IMAGE_CAPTURED") is not None
     assert len(FlightLog.open(tmp_path / "flight.mcap").photos) == 1
+
+
+def test_stop_capture_and_refusal_before_ready(tmp_path: Path) -> None:
+    with Rig(tmp_path) as rig:
+        gcs = connect(f"udpout:127.0.0.1:{rig.port}", source_system=255, source_component=190)
+        gcs.mav.command_long_send(1, M.MAV_COMP_ID_CAMERA, M.MAV_CMD_IMAGE_START_CAPTURE, 0,
+                                  0, 0.25, 0, 0, 0, 0, 0)  # until stopped
+        assert wait_for(gcs, "COMMAND_ACK", cond=lambda m: m.command == 2000).result == 0
+        time.sleep(1.1)
+        gcs.mav.command_long_send(1, M.MAV_COMP_ID_CAMERA, M.MAV_CMD_IMAGE_STOP_CAPTURE, 0,
+                                  0, 0, 0, 0, 0, 0, 0)
+        assert wait_for(gcs, "COMMAND_ACK", cond=lambda m: m.command == 2001).result == 0
+        time.sleep(0.3)
+        taken = rig.session.stats.photos
+        time.sleep(1.0)
+        assert 3 <= taken <= 6 and rig.session.stats.photos == taken, "stopped means stopped"
+        # a camera that has lost its time sync refuses, with the right result, and says so
+        rig.session._ready = lambda: False  # as before the first TIMESYNC answer
+        gcs.mav.command_long_send(1, M.MAV_COMP_ID_CAMERA, M.MAV_CMD_DO_DIGICAM_CONTROL, 0,
+                                  0, 0, 0, 0, 1, 0, 0)
+        got = collect(gcs, 1.0, {"COMMAND_ACK", "STATUSTEXT"})
+        acks = [m for _, m in got["COMMAND_ACK"] if m.command == 203]
+        assert acks and acks[0].result == M.MAV_RESULT_TEMPORARILY_REJECTED
+        assert any("trigger refused" in m.text for _, m in got["STATUSTEXT"])
+    log = FlightLog.open(tmp_path / "flight.mcap")
+    assert any("trigger refused" in e.data.message for e in log.events)

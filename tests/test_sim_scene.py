@@ -69,3 +69,18 @@ def test_world_truth_follows_scene() -> None:
         top = world.pylons[wire.span].base_enu_m[2] + spec.height_m
         assert abs(wire.points_enu_m[0, 2] - top) < 1e-6
         assert wire.vertex_enu_m[2] <= wire.points_enu_m[:, 2].min() + 1e-6
+
+
+def test_drone_noisy_has_one_photo_that_sees_no_wire() -> None:
+    from sim.trajectory import Trajectory
+    from sim.truth import visible_wires
+    from sim.world_flight import camera_model
+
+    scene = load_scene("drone-noisy")
+    world = build_world(scene)
+    traj = Trajectory(world, scene.seed)
+    camera = camera_model(scene)
+    seen = [visible_wires(world, camera, traj.camera_pose(t)) for t in traj.photo_times_s]
+    blind = [i for i, ids in enumerate(seen) if not ids]
+    assert blind == list(scene.survey.away_photos) == [5]
+    assert all(ids == [0, 1, 2] for i, ids in enumerate(seen) if i not in blind)
