@@ -204,7 +204,16 @@ class Renderer:
         return color * (1 - fog) + HAZE * fog
 
     def _detail(self, px: np.ndarray, py: np.ndarray, footprint: np.ndarray) -> np.ndarray:
-        texel = self.world.detail_m
+        """Two detail layers of incommensurate period and orientation, multiplied, so the
+        ground texture never repeats within a survey (a repeat fools SfM's matching)."""
+        a = self._detail_layer(px, py, footprint, self.world.detail_m)
+        c, s = 0.866, 0.5  # the second layer turned by 30 deg, at 1.37x the texel
+        qx, qy = c * px - s * py + 17.3, s * px + c * py - 41.9
+        b = self._detail_layer(qx, qy, footprint, self.world.detail_m * 1.37)
+        return 1.0 + (a - 1.0) * 0.7 + (b - 1.0) * 0.5
+
+    def _detail_layer(self, px: np.ndarray, py: np.ndarray, footprint: np.ndarray,
+                      texel: float) -> np.ndarray:
         level = np.floor(np.log2(np.maximum(footprint / texel, 1e-6)) + 0.5).astype(int)
         level = np.clip(level, 0, len(self._detail_mips))
         out = np.ones(px.shape, np.float32)

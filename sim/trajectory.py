@@ -24,7 +24,8 @@ from process.camera_model import Pose
 
 from .world import World
 
-LEAD_S = 3.0  # hover before the pass and after it
+LEAD_S = 3.0  # before the pass and after it
+RAMP_S = 2.0  # of LEAD_S, spent speeding up to the pass speed (and slowing down after)
 LEVER_ARM_BODY_M = np.array([0.08, 0.0, 0.06])
 
 
@@ -81,9 +82,26 @@ class Trajectory:
         return [LEAD_S + k * s.photo_interval_s for k in range(n)]
 
     # ------------------------------------------------------------------ state
+    def _along(self, t: float) -> float:
+        """Distance along the pass (m): constant speed inside it, smooth ramps outside."""
+        v, T, L = self.spec.speed_m_s, RAMP_S, self.length_m
+        if self.pass_s <= 0:
+            return 0.0
+        tau = t - LEAD_S
+        if tau <= -T:
+            return -v * T / 2
+        if tau < 0:
+            u = tau + T
+            return -v * T / 2 + v / 2 * (u - T / np.pi * np.sin(np.pi * u / T))
+        if tau <= self.pass_s:
+            return v * tau
+        u = min(tau - self.pass_s, T)
+        return L + v / 2 * (u + T / np.pi * np.sin(np.pi * u / T))
+
     def _position(self, t: float) -> np.ndarray:
-        f = min(max((t - LEAD_S) / self.pass_s, 0.0), 1.0) if self.pass_s > 0 else 0.0
-        xy = self._start + f * (self._end - self._start)
+        d = self._end - self._start
+        n = float(np.linalg.norm(d))
+        xy = self._start + (d / n if n > 0 else 0.0) * self._along(t)
         if self._handheld:
             z = self.world.ground_z(xy) + self.spec.height_m
             z += 0.02 * math.sin(2 * math.pi * 1.8 * t)  # steps

@@ -57,8 +57,15 @@ def test_default_streams_and_requested_rates() -> None:
     assert hb.type == M.MAV_TYPE_QUADROTOR and hb.autopilot == M.MAV_AUTOPILOT_PX4
     gps = got["GPS_RAW_INT"][-1][1]
     assert gps.fix_type == 6 and gps.h_acc == 20  # RTK fixed, 2 cm
-    imu = got["HIGHRES_IMU"][-1][1]
-    assert abs(math.sqrt(imu.xacc**2 + imu.yacc**2 + imu.zacc**2) - 9.81) < 0.3
+    # the accelerometer's specific force is the trajectory's acceleration minus gravity
+    from capture.rotations import GRAVITY_M_S2, R_ENU_NED
+
+    traj = scene_trajectory()[2]
+    for _, imu in got["HIGHRES_IMU"][-20:]:
+        host = ap.boot.host_ns(imu.time_usec * 1000)
+        st = traj.state(ap.flight_time_s(host))
+        want = st.R_ned_body.T @ (R_ENU_NED @ st.accel_enu_m_s2 - [0, 0, GRAVITY_M_S2])
+        assert np.allclose([imu.xacc, imu.yacc, imu.zacc], want, atol=0.15)
 
 
 def test_timesync_and_boot_clock_offset() -> None:

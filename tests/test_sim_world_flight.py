@@ -68,31 +68,19 @@ def test_truth_wires(drone3: Path) -> None:
 
 @pytest.mark.slow
 def test_pycolmap_registers_every_photo(drone3: Path, tmp_path: Path) -> None:
-    import pycolmap
+    """pycolmap (through process.sfm) registers every photo of drone-3wire, and the model,
+    aligned to the priors' positions and gravity, puts each camera where truth has it."""
+    from process.sfm import run_sfm
 
     log = FlightLog.open(drone3 / "flight.mcap")
-    images = tmp_path / "images"
-    images.mkdir()
-    for p in log.iter_photos():
-        (images / f"{p.seq:04d}.jpg").write_bytes(p.data)
-    c = log.calibration
-    reader = pycolmap.ImageReaderOptions()
-    reader.camera_model = "OPENCV"
-    reader.camera_params = ",".join(str(v) for v in (c.fx, c.fy, c.cx, c.cy, *c.D[:4]))
-    extraction = pycolmap.FeatureExtractionOptions()
-    extraction.num_threads = 2
-    db = str(tmp_path / "db.db")
-    pycolmap.extract_features(db, str(images), camera_mode=pycolmap.CameraMode.SINGLE,
-                              reader_options=reader, extraction_options=extraction,
-                              device=pycolmap.Device.cpu)
-    pycolmap.match_exhaustive(db, device=pycolmap.Device.cpu)
-    options = pycolmap.IncrementalPipelineOptions()
-    options.ba_refine_focal_length = False
-    options.ba_refine_principal_point = False
-    options.ba_refine_extra_params = False
-    (tmp_path / "sparse").mkdir()
-    recs = pycolmap.incremental_mapping(db, str(images), str(tmp_path / "sparse"),
-                                        options=options)
-    best = max(recs.values(), key=lambda r: r.num_reg_images())
-    assert best.num_reg_images() == len(log.photos)
-    assert best.compute_mean_reprojection_error() < 1.0
+    truth = json.loads((drone3 / "truth.json").read_text())
+    photos = [(p.seq, p.data) for p in log.iter_photos()]
+    result = run_sfm(photos, log.calibration, {c.seq: c for c in log.captures}, tmp_path)
+    assert result.registered == [p["seq"] for p in truth["photos"]]
+    assert result.unregistered == [] and result.warnings == []
+    assert result.mean_reprojection_px < 1.0
+    for p in truth["photos"]:
+        pose = result.poses[p["seq"]]
+        assert np.linalg.norm(pose.position_enu_m - p["position_enu_m"]) < 0.10
+        assert rotation_angle_deg(pose.R_enu_camera, quat_to_matrix(p["q_enu_camera_xyzw"])) < 0.3
+    assert len(result.points_enu) > 1000
