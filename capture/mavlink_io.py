@@ -12,10 +12,12 @@ import os
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from pymavlink import mavutil  # noqa: E402
+from pymavlink import mavutil  # noqa: E402  (after MAVLINK20 is set)
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from .errors import WirescanError  # noqa: E402
+
+__all__ = ["LinkError", "connect", "encode", "fields", "mavlink", "mavutil"]
 
 URI_FORMS = ("udpin:HOST:PORT", "udpout:HOST:PORT", "tcp:HOST:PORT", "tcpin:HOST:PORT",
              "/dev/ttyACM0,57600")

@@ -19,7 +19,7 @@ import numpy as np
 from capture.errors import WirescanError
 from capture.flightlog import FlightLog
 
-from .segment import METHODS, SegmentConfig, SegmentationError, segment
+from .segment import METHODS, SegmentationError, SegmentConfig, segment
 from .wires2d import draw_overlay
 
 MCAP_MAGIC = b"\x89MCAP"

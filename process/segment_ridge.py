@@ -40,7 +40,7 @@ class RidgeConfig:
     min_coverage: float = 0.35  # detected length over extent
     max_residual_px: float = 1.5
     max_wires: int = 40
-    min_confidence: float = 0.1  # weaker curves are not reported at all
+    min_confidence: float = 0.14  # weaker curves are not reported at all
     single_polarity: bool = False  # True: wires of a photo share one polarity, drop the other
     detect_max_px: int = 1600  # larger photos: detect on a reduced copy, refine at full size
     refine_radius_px: float = 4.0  # full-size search either side of the reduced-size curve

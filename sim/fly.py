@@ -19,7 +19,7 @@ from capture.flightlog import FlightLog
 from capture.geo import EnuFrame
 from capture.link import VehicleLink
 from capture.recorder import CaptureSession, Trigger
-from capture.rotations import rotation_angle_deg, quat_to_matrix
+from capture.rotations import quat_to_matrix, rotation_angle_deg
 
 from .autopilot import EmulatedAutopilot, Faults
 from .camera import SimCamera

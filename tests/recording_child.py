@@ -9,8 +9,9 @@ from __future__ import annotations
 import sys
 import time
 
-from capture.flightlog import FlightLogWriter
 from conftest import CAL, MOUNT, ORIGIN, capture_record, jpeg
+
+from capture.flightlog import FlightLogWriter
 
 path = sys.argv[1]
 images = [jpeg(i, (480, 640)) for i in range(4)]

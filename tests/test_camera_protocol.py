@@ -11,14 +11,15 @@ import time
 from pathlib import Path
 
 import pytest
+from mavlink_helpers import collect, free_port, scene_trajectory, wait_for
 
 from capture.cameras import PatternCamera
 from capture.clock import SystemClock
 from capture.flightlog import CameraMount, FlightLog
 from capture.link import VehicleLink
-from capture.mavlink_io import connect, mavlink as M
+from capture.mavlink_io import connect
+from capture.mavlink_io import mavlink as M
 from capture.recorder import CaptureSession, Trigger
-from mavlink_helpers import collect, free_port, scene_trajectory, wait_for
 from sim.autopilot import EmulatedAutopilot
 
 

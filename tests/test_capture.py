@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from capture.flightlog import FlightLog
 from conftest import run_cli
 from mavlink_helpers import free_port
+
+from capture.flightlog import FlightLog
 from sim.autopilot import Faults
 from sim.fly import fly
 from sim.scene import load_scene, scene_to_dict

@@ -7,12 +7,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from mavlink_helpers import free_port, scene_trajectory
 
 from capture.camera import CameraError
 from capture.cameras import UvcCamera, camera_names, make_camera
 from capture.clock import SystemClock
 from capture.link import VehicleLink
-from mavlink_helpers import free_port, scene_trajectory
 from sim.autopilot import EmulatedAutopilot
 
 

@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import shared_data
+from mavlink_helpers import free_port
 
 from capture.cameras import PatternCamera
 from capture.clock import SystemClock
@@ -22,8 +23,6 @@ from capture.rotations import (
     rotation_angle_deg,
     slerp,
 )
-from conftest import shared_data
-from mavlink_helpers import free_port
 from sim.replay import replay
 
 MOUNT = CameraMount((0.5, 0.5, 0.5, 0.5))  # forward camera

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -10,6 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
+from mavlink_helpers import free_port, scene_trajectory
 
 from capture.cameras import PatternCamera
 from capture.clock import SystemClock
@@ -17,24 +17,14 @@ from capture.errors import WirescanError
 from capture.flightlog import CameraMount, FlightLog
 from capture.link import VehicleLink
 from capture.recorder import CaptureSession, Trigger
-from mavlink_helpers import free_port, scene_trajectory
 from sim.autopilot import EmulatedAutopilot
 
 MOUNT = CameraMount((0.5, 0.5, 0.5, 0.5))
 
 
 @pytest.fixture
-def tiny_disk(tmp_path: Path):
-    mnt = tmp_path / "tiny"
-    mnt.mkdir()
-    if os.geteuid() != 0:
-        pytest.skip("mounting a tmpfs needs root (CI runs as root)")
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mnt)],
-                          capture_output=True)
-    if done.returncode != 0:
-        pytest.skip(f"cannot mount tmpfs here: {done.stderr.decode().strip()}")
-    yield mnt
-    subprocess.run(["umount", str(mnt)], check=False)
+def tiny_disk(tmpfs) -> Path:
+    return tmpfs("4m")
 
 
 def session_on(out: Path, **kw):

@@ -5,11 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from conftest import CAL, T0_NS, capture_record, jpeg, run_cli, write_full_log
 from mcap.writer import Writer
 
 from capture import errors
 from capture.flightlog import FlightLog, FlightLogWriter
-from conftest import CAL, T0_NS, capture_record, jpeg, run_cli, write_full_log
 
 
 def raw_mcap(path: Path, flight: dict[str, str] | None) -> None:

@@ -10,13 +10,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from conftest import run_cli
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
 from capture.flightlog import FlightLog
-from conftest import run_cli
 
 T = 1_700_000_000_000_000_000
 

@@ -10,9 +10,9 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import run_cli, write_full_log
 
 from capture.flightlog import FlightLog, contract
-from conftest import run_cli, write_full_log
 
 HERE = Path(__file__).parent
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from conftest import CAL, MOUNT, ORIGIN, T0_NS, capture_record, jpeg, write_full_log
 from mcap.reader import make_reader
 
 from capture.flightlog import FlightLog, contract
-from conftest import CAL, MOUNT, ORIGIN, T0_NS, capture_record, jpeg, write_full_log
 
 
 def test_metadata_round_trip(full_log: Path) -> None:

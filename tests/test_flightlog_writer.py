@@ -3,17 +3,15 @@
 from __future__ import annotations
 
 import io
-import os
-import subprocess
 import threading
 import time
 from pathlib import Path
 
 import pytest
+from conftest import CAL, T0_NS, capture_record, jpeg
 
 from capture.errors import WriterClosed, WriterError, WriterQueueFull
 from capture.flightlog import FlightLog, FlightLogWriter
-from conftest import CAL, T0_NS, capture_record, jpeg
 
 
 class GatedStream(io.BytesIO):
@@ -107,17 +105,8 @@ def test_capture_record_must_match_photo(tmp_path: Path) -> None:
 
 
 @pytest.fixture
-def tiny_disk(tmp_path: Path):
-    mnt = tmp_path / "tiny"
-    mnt.mkdir()
-    if os.geteuid() != 0:
-        pytest.skip("mounting a 1 MiB tmpfs needs root (CI runs as root)")
-    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)],
-                          capture_output=True)
-    if done.returncode != 0:
-        pytest.skip(f"cannot mount tmpfs here: {done.stderr.decode().strip()}")
-    yield mnt
-    subprocess.run(["umount", str(mnt)], check=False)
+def tiny_disk(tmpfs) -> Path:
+    return tmpfs("1m")
 
 
 def test_full_disk_keeps_every_photo_reported_written(tiny_disk: Path) -> None:

@@ -13,9 +13,9 @@ import venv
 from pathlib import Path
 
 import pytest
+from test_camera_protocol import Rig
 
 from capture.flightlog import FlightLog
-from test_camera_protocol import Rig
 
 ROOT = Path(__file__).resolve().parents[1]
 MAVPROXY_VENV = ROOT / ".venv-mavproxy"

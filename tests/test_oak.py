@@ -16,9 +16,9 @@ except ImportError:
         raise  # CI installs the companion extra: the OAK code must be tested there
     pytest.skip("depthai not installed (pip install -e '.[companion]')", allow_module_level=True)
 
-from capture.camera import CameraError  # noqa: E402
-from capture.clock import ScaledClock  # noqa: E402
-from capture.oak import (  # noqa: E402
+from capture.camera import CameraError
+from capture.clock import ScaledClock
+from capture.oak import (
     STILL_SCRIPT,
     OakCamera,
     calibration_from,

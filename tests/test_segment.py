@@ -8,17 +8,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from conftest import run_cli, shared_data
 from scipy.spatial import cKDTree
 
-from conftest import run_cli, shared_data
 from process.seg_eval import best_f1, load_pldm_gt
-from process.segment import SegmentConfig, SegmentationError, segment
+from process.segment import SegmentationError, SegmentConfig, segment
 from sim.render import Renderer
 from sim.scene import scene_from_dict
 from sim.trajectory import Trajectory
 from sim.world import build_world
 from sim.world_flight import camera_model
-
 
 SKY_SCENE = {
     "seed": 5,

@@ -7,12 +7,12 @@ import socket
 import time
 
 import numpy as np
-import pytest
+from mavlink_helpers import collect, free_port, scene_trajectory, wait_for
 
 from capture.clock import ScaledClock
-from capture.mavlink_io import connect, mavlink as M
+from capture.mavlink_io import connect
+from capture.mavlink_io import mavlink as M
 from capture.rotations import matrix_to_euler
-from mavlink_helpers import collect, free_port, scene_trajectory, wait_for
 from sim.autopilot import EmulatedAutopilot, Faults
 
 

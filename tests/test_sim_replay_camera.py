@@ -10,16 +10,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_cli, shared_data
+from mavlink_helpers import free_port, scene_trajectory
 
 from capture.camera import Camera
 from capture.clock import ScaledClock
 from capture.mavlink_io import connect
-from conftest import run_cli, shared_data
-from mavlink_helpers import free_port, scene_trajectory
 from sim.camera import SimCamera
 from sim.replay import ReplayError, recorded_messages, replay
 from sim.world_flight import camera_model
-
 
 
 @pytest.fixture

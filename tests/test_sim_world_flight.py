@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_cli
 
 from capture.flightlog import FlightLog
 from capture.rotations import quat_to_matrix, rotation_angle_deg
-from conftest import run_cli
 
 
 @pytest.fixture(scope="module")

@@ -15,6 +15,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import IO
 
+from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import (
     Channel,
@@ -28,7 +29,6 @@ from mcap.records import (
     Schema,
 )
 from mcap.stream_reader import breakup_chunk
-from mcap.data_stream import ReadDataStream
 
 from ..errors import EmptyLogError, NotMcapError, TruncatedHeaderError
 

@@ -33,7 +33,7 @@ from mcap.writer import Writer as McapWriter
 
 from ..errors import WriterClosed, WriterError, WriterQueueFull
 from . import contract, foxglove
-from .records import CameraMount, Calibration, CaptureRecord, Origin
+from .records import Calibration, CameraMount, CaptureRecord, Origin
 
 log = logging.getLogger(__name__)
 
@@ -148,7 +148,7 @@ class FlightLogWriter:
         if isinstance(self._output, (str, os.PathLike)):
             path = Path(self._output)
             path.parent.mkdir(parents=True, exist_ok=True)
-            self._stream: IO[bytes] = open(path, "wb")  # noqa: SIM115 - closed by the thread
+            self._stream: IO[bytes] = open(path, "wb")
             self._owns_stream = True
         else:
             self._stream = self._output
