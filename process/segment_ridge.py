@@ -36,11 +36,11 @@ class RidgeConfig:
     group_angle_deg: float = 8.0
     group_distance_px: float = 3.0  # a segment joins a curve within this distance (at 1000 px)
     max_gap_frac: float = 0.15  # of the photo's diagonal
-    min_length_frac: float = 0.15  # a wire spans at least this much of the diagonal
+    min_length_frac: float = 0.25  # a wire spans at least this much of the diagonal
     min_coverage: float = 0.35  # detected length over extent
     max_residual_px: float = 1.5
     max_wires: int = 40
-    min_confidence: float = 0.14  # weaker curves are not reported at all
+    min_confidence: float = 0.11  # weaker curves are not reported at all
     single_polarity: bool = False  # True: wires of a photo share one polarity, drop the other
     detect_max_px: int = 1600  # larger photos: detect on a reduced copy, refine at full size
     refine_radius_px: float = 4.0  # full-size search either side of the reduced-size curve
@@ -322,6 +322,26 @@ def _to_wire(curve: dict, diag: float, thr: float, cfg: RidgeConfig, shape: tupl
     return Wire2D(0, pts, normals_of(pts), conf, width, int(curve["polarity"]))
 
 
+def _two_sided(gray: np.ndarray, wire: Wire2D) -> float:
+    """How much the curve looks like a line rather than an edge: a wire differs from the
+    background on *both* sides, an edge (a horizon, a field border) from one side only.
+    1 for a symmetric line, towards 0 for a step."""
+    off = wire.width_px / 2 + 2.5
+    pts = wire.points_px[:: max(1, len(wire.points_px) // 400)]
+    nrm = normals_of(pts, smooth=8)
+    g = gray.astype(np.float32)
+
+    def at(o: float) -> np.ndarray:
+        q = (pts + o * nrm).astype(np.float32)
+        return cv2.remap(g, q[:, 0].reshape(1, -1), q[:, 1].reshape(1, -1), cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE).ravel()
+
+    c, left, right = at(0.0), at(-off), at(off)
+    dl, dr = np.abs(c - left), np.abs(c - right)
+    sym = np.minimum(dl, dr) / np.maximum(np.maximum(dl, dr), 1e-3)
+    return float(np.clip(np.median(sym) * 1.5, 0.0, 1.0))
+
+
 def _suppress_duplicates(wires: list[Wire2D], single_polarity: bool) -> list[Wire2D]:
     """Drop a wire that runs along a stronger one: a broken copy of it, or, of the other
     polarity, the dark gap between two bright wires (or the bright gap between dark ones).
@@ -441,8 +461,10 @@ def _detect(gray: np.ndarray, cfg: RidgeConfig) -> Wires2D:
     segs = _segments(pts[keep], strength[keep], sig[iy[keep], ix[keep]], strength[keep],
                      labels[keep], cfg)
     curves = _merge_curves(_grow(segs, diag, cfg), diag, cfg)
-    wires = [wi for c in curves if (wi := _to_wire(c, diag, high, cfg, (h, w))) is not None
-             and wi.confidence >= cfg.min_confidence]
+    wires = [wi for c in curves if (wi := _to_wire(c, diag, high, cfg, (h, w))) is not None]
+    for wi in wires:
+        wi.confidence *= _two_sided(gray, wi)
+    wires = [wi for wi in wires if wi.confidence >= cfg.min_confidence]
     wires = _suppress_duplicates(sorted(wires, key=lambda wi: -wi.confidence),
                                  cfg.single_polarity)[: cfg.max_wires]
     # order top to bottom (perpendicular to their mean direction) for stable ids
