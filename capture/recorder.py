@@ -172,7 +172,7 @@ class CaptureSession:
         self._stop.set()
 
     def _ready(self) -> bool:
-        return self.link.timesync.ready and self.buffers.attitude_at(0) is not None and \
+        return self.link.timesync.ready and self.buffers.newest_attitude_ns() is not None and \
             self.frame is not None and self.buffers.latest_fix() is not None
 
     # ------------------------------------------------------------------ photos
