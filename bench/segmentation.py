@@ -5,8 +5,8 @@
 PLDM (50 real UAV photos): ODS precision / recall / F1 with the dataset's
 protocol (process/seg_eval.py); TTPLA samples (4K, cable polygons): recall of
 cable centre pixels and precision of detected pixels within 0.0075 x diagonal
-of a cable polygon; simulator photos: wires found vs true and median
-distance of detected points to the projected true wire. Then time per photo
+of a cable polygon; simulator photos: wires found vs true, false wires, and the
+median distance of detected points to the projected true wire. Then time per photo
 at 540x360, 3840x2160 and 6000x4000.
 """
 
@@ -62,6 +62,57 @@ def ttpla() -> dict[str, tuple[float, float]]:
     return out
 
 
+def simulated(photos: int = 3) -> dict[str, dict[str, tuple[int, int, int, float]]]:
+    """On rendered photos: (true wires, found within 2 px, false, median error px)."""
+    import dataclasses
+
+    from scipy.spatial import cKDTree
+
+    from sim.render import Renderer
+    from sim.scene import load_scene
+    from sim.trajectory import Trajectory
+    from sim.world import build_world
+    from sim.world_flight import camera_model
+
+    out: dict[str, dict[str, tuple[int, int, int, float]]] = {}
+    for name, width in (("drone-3wire", None), ("handheld-6wire", 3000), ("corridor", None)):
+        scene = load_scene(name)
+        if width is not None:
+            f = width / scene.camera.width
+            scene = dataclasses.replace(scene, camera=dataclasses.replace(
+                scene.camera, width=width, height=int(scene.camera.height * f),
+                focal_px=scene.camera.focal_px * f))
+        world = build_world(scene)
+        camera = camera_model(scene)
+        renderer = Renderer(world, camera)
+        traj = Trajectory(world, scene.seed)
+        times = traj.photo_times_s[:: max(1, len(traj.photo_times_s) // photos)][:photos]
+        rows = {m: [0, 0, 0, []] for m in METHODS}
+        for t in times:
+            pose = traj.camera_pose(t)
+            img = renderer.render(pose)
+            truth = []
+            for wire in world.wires:
+                uv, front = camera.project(pose, wire.points_enu_m)
+                ok = front & camera.in_image(np.nan_to_num(uv, nan=-1e9))
+                if ok.sum() > 20:
+                    dense = [np.linspace(a, b, int(np.ceil(np.linalg.norm(b - a) / 0.25)) + 1)
+                             for a, b in zip(uv[ok][:-1], uv[ok][1:])]
+                    truth.append(cKDTree(np.vstack(dense)))
+            for m in METHODS:
+                found = segment(img, SegmentConfig(method=m)).wires
+                med = [[float(np.median(tr.query(w.points_px)[0])) for tr in truth]
+                       for w in found]
+                hit = {int(np.argmin(d)) for d in med if d and min(d) < 2.0}
+                rows[m][0] += len(truth)
+                rows[m][1] += len(hit)
+                rows[m][2] += sum(1 for d in med if not d or min(d) >= 2.0)
+                rows[m][3] += [min(d) for d in med if d and min(d) < 2.0]
+        out[name] = {m: (r[0], r[1], r[2], float(np.median(r[3])) if r[3] else float("nan"))
+                     for m, r in rows.items()}
+    return out
+
+
 def speed() -> dict[str, dict[str, float]]:
     src = cv2.imread(str(DATA / "ttpla-samples/04_2220.jpg"))
     out: dict[str, dict[str, float]] = {}
@@ -89,6 +140,11 @@ def main() -> None:
     print("\nTTPLA samples (8 photos, 3840x2160), centre lines vs cable polygons")
     for m, (p, r) in ttpla().items():
         print(f"{m:10s} precision {p:.3f} recall {r:.3f}")
+    print("\nsimulator photos (3 per scene), against the projected true wires")
+    print(f"{'scene':16s} {'method':8s} {'true':>5s} {'found':>6s} {'false':>6s} {'median px':>10s}")
+    for scene, rows in simulated().items():
+        for m, (true, found, false, med) in rows.items():
+            print(f"{scene:16s} {m:8s} {true:5d} {found:6d} {false:6d} {med:10.2f}")
     if not args.no_speed:
         print("\nseconds per photo")
         for size, row in speed().items():
