@@ -17,7 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from .clock import Clock, SystemClock
-from .mavlink_io import connect, mavlink
+from .mavlink_io import MavlinkWorker, connect, mavlink
 from .timesync import TimeSync
 
 log = logging.getLogger(__name__)
@@ -44,13 +44,14 @@ class LinkStatus:
     received: Counter = field(default_factory=Counter)
 
 
-class VehicleLink:
+class VehicleLink(MavlinkWorker):
     """Run with :meth:`start`; listeners get ``(msg, host_ns)`` for every message."""
 
     def __init__(self, uri: str, *, clock: Clock | None = None,
                  component: int = M.MAV_COMP_ID_CAMERA,
                  on_event: Callable[[str, str], None] | None = None,
                  signing_key: bytes | None = None) -> None:
+        super().__init__()
         self.uri = uri
         self.signing_key = signing_key
         self.clock = clock or SystemClock()
@@ -59,8 +60,6 @@ class VehicleLink:
         self.status = LinkStatus()
         self._listeners: list[Callable[[object, int], None]] = []
         self._on_event = on_event or (lambda level, text: None)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self._pending_ts: dict[int, int] = {}
         self._asked: dict[int, tuple[str, str | None, float, int]] = {}
         self._send_lock = threading.Lock()
@@ -79,17 +78,8 @@ class VehicleLink:
             # sign what we send; of what arrives unsigned, take telemetry but no command
             self.conn.setup_signing(self.signing_key, sign_outgoing=True,
                                     allow_unsigned_callback=_unsigned_allowed)
-        self._thread = threading.Thread(target=self._run, name="vehicle-link", daemon=True)
-        self._thread.start()
+        self._start_thread("vehicle-link")
         return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5)
-        conn = getattr(self, "conn", None)
-        if conn is not None:
-            conn.close()
 
     def wait_connected(self, timeout: float) -> bool:
         end = time.monotonic() + timeout

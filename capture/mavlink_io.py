@@ -9,6 +9,7 @@ camera protocol's extension fields).
 from __future__ import annotations
 
 import os
+import threading
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -17,7 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from .errors import WirescanError  # noqa: E402
 
-__all__ = ["LinkError", "connect", "encode", "fields", "mavlink", "mavutil"]
+__all__ = ["LinkError", "MavlinkWorker", "connect", "encode", "fields", "mavlink", "mavutil"]
 
 URI_FORMS = ("udpin:HOST:PORT", "udpout:HOST:PORT", "tcp:HOST:PORT", "tcpin:HOST:PORT",
              "/dev/ttyACM0,57600")
@@ -66,3 +67,32 @@ def fields(msg: object) -> dict:
 def encode(mav: object, name: str, values: dict) -> object:
     """Build message ``name`` (e.g. ``"ATTITUDE"``) from a field dict."""
     return getattr(mav, name.lower() + "_encode")(**values)
+
+
+class MavlinkWorker:
+    """A MAVLink endpoint served by one background thread: ``_run`` loops until stopped.
+
+    Subclasses open ``self.conn`` and then call :meth:`_start_thread`; :meth:`stop` ends the
+    thread and closes the connection (both the vehicle link and the emulated autopilot).
+    """
+
+    conn: mavutil.mavfile
+
+    def __init__(self) -> None:
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _run(self) -> None:
+        raise NotImplementedError
+
+    def _start_thread(self, name: str) -> None:
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5)
+        conn = getattr(self, "conn", None)
+        if conn is not None:
+            conn.close()

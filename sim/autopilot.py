@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import heapq
 import logging
-import threading
 from collections import Counter
 from dataclasses import dataclass, field
 
@@ -22,7 +21,7 @@ import numpy as np
 
 from capture.clock import Clock, SystemClock
 from capture.geo import EnuFrame
-from capture.mavlink_io import connect, encode, mavlink
+from capture.mavlink_io import MavlinkWorker, connect, encode, mavlink
 from capture.rotations import axis_angle_matrix
 
 from . import telemetry
@@ -84,7 +83,7 @@ class BootClock:
         return int(self.boot_host_ns + boot_ns / (1 + self.drift_ppm * 1e-6))
 
 
-class EmulatedAutopilot:
+class EmulatedAutopilot(MavlinkWorker):
     """Run it as a context manager; ``flight_start_ns`` is when the trajectory's t = 0."""
 
     def __init__(self, trajectory: Trajectory, uri: str, *, frame: EnuFrame,
@@ -94,6 +93,7 @@ class EmulatedAutopilot:
                  rates_hz: dict[str, float] | None = None, refuse: tuple[str, ...] = (),
                  gnss: telemetry.GnssQuality | None = None, seed: int = 0,
                  loop: bool = False, unix_offset_s: float = 0.0) -> None:
+        super().__init__()
         self.trajectory = trajectory
         self.uri = uri
         self.frame = frame
@@ -116,8 +116,6 @@ class EmulatedAutopilot:
         self._next_due: dict[str, int] = {}
         self._outbox: list[tuple[int, int, object]] = []
         self._counter = 0
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         priors = trajectory.world.scene.priors
         self._quality = gnss or telemetry.GnssQuality.from_priors(priors)
         self._gnss_sigma = priors.gnss_sigma_h_m
@@ -128,17 +126,8 @@ class EmulatedAutopilot:
     # ------------------------------------------------------------------ life cycle
     def start(self) -> EmulatedAutopilot:
         self.conn = connect(self.uri, source_system=self.sysid, source_component=self.compid)
-        self._thread = threading.Thread(target=self._run, name="emulated-autopilot", daemon=True)
-        self._thread.start()
+        self._start_thread("emulated-autopilot")
         return self
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5)
-        conn = getattr(self, "conn", None)
-        if conn is not None:
-            conn.close()
 
     def __enter__(self) -> EmulatedAutopilot:
         return self.start()

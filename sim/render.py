@@ -229,26 +229,14 @@ class Renderer:
     # ------------------------------------------------------------------ objects
     def _draw_objects(self, img: np.ndarray, pose: Pose, objects: bool, wires: bool) -> None:
         c = pose.position_enu_m
-        items: list[tuple[float, object]] = []
         world = self.world
-        if not objects:
-            items_source: list = []
-        else:
-            items_source = [world.buildings, world.trees, world.fences, world.pylons]
-        for group in items_source:
-            for obj in group:
-                items.append((_distance(obj, c), obj))
-        items.sort(key=lambda it: -it[0])
-        for _, obj in items:
-            kind = type(obj).__name__
-            if kind == "Building":
-                self._building(img, pose, obj)  # type: ignore[arg-type]
-            elif kind == "Tree":
-                self._tree(img, pose, obj)  # type: ignore[arg-type]
-            elif kind == "Fence":
-                self._fence(img, pose, obj)  # type: ignore[arg-type]
-            else:
-                self._pylon(img, pose, obj)  # type: ignore[arg-type]
+        if objects:
+            draw = ([(b, self._building) for b in world.buildings]
+                    + [(t, self._tree) for t in world.trees]
+                    + [(f, self._fence) for f in world.fences]
+                    + [(p, self._pylon) for p in world.pylons])
+            for obj, fn in sorted(draw, key=lambda it: -_distance(it[0], c)):  # far to near
+                fn(img, pose, obj)
         if not wires:
             return
         for wire in sorted(world.wires, key=lambda w: -float(

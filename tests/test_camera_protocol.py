@@ -125,8 +125,6 @@ def test_digicam_control_and_interval_capture(tmp_path: Path) -> None:
                                       msg_id, 0, 0, 0, 0, 0, 0)
             assert wait_for(gcs, "COMMAND_ACK", cond=lambda m: m.command == 512).result == 0
             assert wait_for(gcs, name) is not None, name
-        info = wait_for(gcs, "CAMERA_INFORMATION") or None
-        del info
     log = FlightLog.open(tmp_path / "flight.mcap")
     assert len(log.photos) == 5
 

@@ -129,7 +129,6 @@ def test_faults_link_drop_loss_gnss_and_clock_jump() -> None:
     client, ap, _ = client_and_autopilot(faults=faults)
     with ap:
         got = collect(client, 5.0, {"ATTITUDE", "GPS_RAW_INT"})
-    start = ap.flight_start_ns / 1e9
     att = [(t, m) for t, m in got["ATTITUDE"]]
     wall = np.array([t for t, _ in att])
     gaps = np.diff(wall)
@@ -141,7 +140,6 @@ def test_faults_link_drop_loss_gnss_and_clock_jump() -> None:
     boot = np.array([m.time_boot_ms for _, m in att]) / 1000.0
     jumps = np.diff(boot)
     assert jumps.max() > 4.5, "the injected 5 s clock jump shows in time_boot_ms"
-    del start
 
 
 def test_faster_than_real_time_and_tcp() -> None:

@@ -126,6 +126,7 @@ class FlightLog:
         self.warnings: list[str] = []
         self.recovery: Recovery | None = None
         self.library = ""
+        self._captures_by_key: dict[tuple[int, int], CaptureRecord] = {}
 
     # ------------------------------------------------------------------ opening
     @classmethod
@@ -219,10 +220,10 @@ class FlightLog:
                 f"(it reads version {contract.MAJOR_VERSION}); update wirescan")
 
     def _join_and_warn(self) -> None:
-        keys = {(c.seq, c.stamp_ns) for c in self.captures}
+        self._captures_by_key = {(c.seq, c.stamp_ns): c for c in self.captures}
         photo_keys = {(p.seq, p.stamp_ns) for p in self.photos}
         for p in self.photos:
-            if (p.seq, p.stamp_ns) not in keys:
+            if (p.seq, p.stamp_ns) not in self._captures_by_key:
                 self.warnings.append(f"photo seq {p.seq} has no capture record: no pose prior")
         lost = [c.seq for c in self.captures if (c.seq, c.stamp_ns) not in photo_keys]
         if lost:
@@ -259,12 +260,7 @@ class FlightLog:
         return self.calibrations[0]
 
     def capture_for(self, seq: int, stamp_ns: int) -> CaptureRecord | None:
-        return self._capture_index().get((seq, stamp_ns))
-
-    def _capture_index(self) -> dict[tuple[int, int], CaptureRecord]:
-        if not hasattr(self, "_captures_by_key"):
-            self._captures_by_key = {(c.seq, c.stamp_ns): c for c in self.captures}
-        return self._captures_by_key
+        return self._captures_by_key.get((seq, stamp_ns))
 
     # ------------------------------------------------------------------ streaming
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[LogMessage]:
@@ -286,7 +282,7 @@ class FlightLog:
 
     def iter_photos(self) -> Iterator[Photo]:
         """Each photo in file order with its capture record, one in memory at a time."""
-        index = self._capture_index()
+        index = self._captures_by_key
         for m in self.messages([contract.TOPIC_IMAGE]):
             stamp = foxglove.stamp_ns(m.data.timestamp) if m.data.HasField("timestamp") else \
                 m.publish_time_ns
