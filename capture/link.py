@@ -32,6 +32,7 @@ STREAMS = (
     ("SYSTEM_TIME", None, 1.0),
 )
 LINK_TIMEOUT_S = 3.0
+ACK_TIMEOUT_S = 1.0  # resend a SET_MESSAGE_INTERVAL not answered by then
 
 
 @dataclass
@@ -61,7 +62,9 @@ class VehicleLink(MavlinkWorker):
         self._listeners: list[Callable[[object, int], None]] = []
         self._on_event = on_event or (lambda level, text: None)
         self._pending_ts: dict[int, int] = {}
-        self._asked: dict[int, tuple[str, str | None, float, int]] = {}
+        self._queue: list[tuple[str, str | None, float]] = []
+        self._inflight: _Request | None = None
+        self._quiet_until = 0.0
         self._send_lock = threading.Lock()
 
     def add_listener(self, fn: Callable[[object, int], None]) -> None:
@@ -113,8 +116,8 @@ class VehicleLink(MavlinkWorker):
                 next_ts = now + (0.2 if self.timesync.state().samples < 10 else 1.0)
             if now >= next_check:
                 self._check_link()
-                self._retry_streams()
                 next_check = now + 0.5
+            self._retry_streams()
             try:
                 msg = self.conn.recv_match(blocking=True, timeout=0.01)
             except (OSError, ConnectionError) as exc:
@@ -182,48 +185,77 @@ class VehicleLink(MavlinkWorker):
                 log.exception("listener failed on %s", kind)
 
     # ------------------------------------------------------------------ streams
+    # A COMMAND_ACK names the command, not the message it was about, so one
+    # SET_MESSAGE_INTERVAL is in flight at a time (as ground stations do): the
+    # ACK belongs to it.  A request retried once may be answered twice; the
+    # stray second ACK is swallowed by a short quiet time before the next one.
     def _request_streams(self) -> None:
-        for wanted, fallback, hz in STREAMS:
-            self._ask(wanted, fallback, hz)
+        self._queue = [(wanted, fallback, hz) for wanted, fallback, hz in STREAMS]
+        self._inflight = None
+        for wanted, _, _ in STREAMS:
+            self.status.streams[wanted] = "asked"
+        self._next_request()
 
-    def _ask(self, name: str, fallback: str | None, hz: float) -> None:
-        msg_id = getattr(M, f"MAVLINK_MSG_ID_{name}")
-        self._asked[msg_id] = (name, fallback, hz, 0)
+    def _next_request(self) -> None:
+        if self._inflight is not None or not self._queue:
+            return
+        if time.monotonic() < self._quiet_until:
+            return
+        name, fallback, hz = self._queue.pop(0)
         self.status.streams[name] = "asked"
-        self._send_interval(msg_id, hz)
+        self._inflight = _Request(name, fallback, hz, time.monotonic())
+        self._send_interval(name, hz)
 
-    def _send_interval(self, msg_id: int, hz: float) -> None:
+    def _send_interval(self, name: str, hz: float) -> None:
         target = self.status.vehicle_sysid or 1
+        msg_id = getattr(M, f"MAVLINK_MSG_ID_{name}")
         self.send(self.conn.mav.command_long_encode(
             target, M.MAV_COMP_ID_AUTOPILOT1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id,
             1e6 / hz, 0, 0, 0, 0, 0))
 
     def _retry_streams(self) -> None:
-        for msg_id, (name, fallback, hz, tries) in list(self._asked.items()):
-            if self.status.streams.get(name) != "asked":
-                continue
-            if tries >= 3:  # an autopilot that never ACKs: take what it sends
-                self.status.streams[name] = "no answer"
-                continue
-            self._asked[msg_id] = (name, fallback, hz, tries + 1)
-            self._send_interval(msg_id, hz)
+        req = self._inflight
+        if req is None:
+            self._next_request()
+            return
+        if time.monotonic() - req.sent_at < ACK_TIMEOUT_S:
+            return
+        if req.tries >= 3:  # an autopilot that never ACKs: take what it sends
+            self.status.streams[req.name] = "no answer"
+            self._finish(req)
+            return
+        req.tries += 1
+        req.sent_at = time.monotonic()
+        self._send_interval(req.name, req.hz)
+
+    def _finish(self, req: _Request) -> None:
+        self._inflight = None
+        if req.tries:
+            self._quiet_until = time.monotonic() + ACK_TIMEOUT_S
+        self._next_request()
 
     def _ack(self, msg: object) -> None:
-        if msg.command != M.MAV_CMD_SET_MESSAGE_INTERVAL:  # type: ignore[attr-defined]
-            return
-        # which request? the ACK does not say: take the oldest one still waiting
-        for msg_id, (name, fallback, hz, _) in self._asked.items():
-            if self.status.streams.get(name) == "asked":
-                break
-        else:
+        req = self._inflight
+        if msg.command != M.MAV_CMD_SET_MESSAGE_INTERVAL or req is None:  # type: ignore
             return
         if msg.result == M.MAV_RESULT_ACCEPTED:  # type: ignore[attr-defined]
-            self.status.streams[name] = "ok"
+            self.status.streams[req.name] = "ok"
         else:
-            self.status.streams[name] = "refused"
-            if fallback is not None:
-                self._on_event("info", f"{name} refused by the autopilot; using {fallback}")
-                self._ask(fallback, None, hz)
+            self.status.streams[req.name] = "refused"
+            if req.fallback is not None:
+                self._on_event("info", f"{req.name} refused by the autopilot; "
+                               f"using {req.fallback}")
+                self._queue.insert(0, (req.fallback, None, req.hz))
+        self._finish(req)
+
+
+@dataclass
+class _Request:
+    name: str
+    fallback: str | None
+    hz: float
+    sent_at: float
+    tries: int = 0
 
 
 UNSIGNED_REFUSED = {M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT}
