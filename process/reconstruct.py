@@ -1,0 +1,229 @@
+"""The whole job on one flight log: segmentation, SfM, association, the minimisation, wires.
+
+Bad input ends in a :class:`ProcessError` with one readable sentence; trouble
+that still leaves a result (a photo without wires, a photo SfM could not
+register, a curve seen once) becomes a warning in the result.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from capture.errors import WirescanError
+from capture.flightlog import FlightLog
+
+from .associate import Association, AssociationConfig, associate, sample_curves
+from .build_problem import build_problem, point_observations, prior_pose
+from .camera_model import CameraModel, Pose
+from .fast_solver import FastConfig, Solution, solve_fast
+from .paper_solver import PaperConfig, solve_paper
+from .problem import Problem, eps_p, eps_w, initial_state
+from .segment import SegmentConfig, segment
+from .sfm import SfmConfig, SfmError, run_sfm
+from .wire_fit import WireResult, fit_wire, height_above_ground
+from .wires2d import Wires2D
+
+
+class ProcessError(WirescanError):
+    """The flight cannot be processed (one sentence says why)."""
+
+
+SOLVERS = ("fast", "paper")
+
+
+@dataclass(frozen=True)
+class ProcessConfig:
+    solver: str = "fast"  # "fast" (default) or "paper" (NEWUOA, Section IV as stated)
+    planes: int | None = None  # None: one plane per wire; k: k planes (the paper's Fig. 5)
+    refine_cameras: str = "auto"  # "auto": only where SfM is poor (eps_S > 2 px); "yes"; "no"
+    max_points: int = 1500  # SfM points taking part in eps_P
+    min_wire_height_m: float = 3.0  # curves lower over the ground are fences, kerbs, rails
+    segmentation: SegmentConfig = field(default_factory=SegmentConfig)
+    sfm: SfmConfig = field(default_factory=SfmConfig)
+    association: AssociationConfig = field(default_factory=AssociationConfig)
+    fast: FastConfig = field(default_factory=FastConfig)
+    paper: PaperConfig = field(default_factory=PaperConfig)
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class Reconstruction:
+    log_path: str
+    camera: CameraModel
+    origin: object
+    photos_total: int
+    segs: dict[int, Wires2D]
+    poses_sfm: dict[int, Pose]
+    priors: dict[int, Pose]
+    problem: Problem | None
+    solution: Solution | None
+    wires: list[WireResult]
+    metrics: dict
+    warnings: list[str]
+    config: ProcessConfig
+    sfm_points: np.ndarray | None = None
+    association: Association | None = None
+
+
+def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = ProcessConfig(),
+                progress: Callable[[str], None] = print) -> Reconstruction:
+    if cfg.solver not in SOLVERS:
+        raise ProcessError(f"unknown solver {cfg.solver!r}; use one of {', '.join(SOLVERS)}")
+    t_start = time.monotonic()
+    seconds: dict[str, float] = {}
+    warnings: list[str] = []
+    log = FlightLog.open(log_path)
+    if log.recovery is not None:
+        warnings.append(f"the log was cut ({log.recovery.reason}); processed what it holds")
+    warnings += log.warnings
+    if not log.calibrations:
+        raise ProcessError(f"{log_path}: no camera calibration in the log")
+    cal = log.calibration
+    camera = CameraModel.from_calibration(cal)
+    n_total = len(log.photos)
+    if n_total == 0:
+        raise ProcessError(f"{log_path}: the log holds no photos")
+    if n_total == 1:
+        raise ProcessError(f"{log_path}: one photo only; a wire in 3D needs at least two "
+                           f"photos from different places")
+
+    # 1. segmentation, one photo at a time (a long flight is never all in memory)
+    t = time.monotonic()
+    segs: dict[int, Wires2D] = {}
+    jpegs: list[tuple[int, bytes]] = []
+    priors: dict[int, Pose] = {}
+    records = {}
+    for i, photo in enumerate(log.iter_photos()):
+        image = photo.decode()
+        if (image.shape[1], image.shape[0]) != (camera.width, camera.height):
+            warnings.append(f"photo {photo.seq}: {image.shape[1]}x{image.shape[0]} does not "
+                            f"match the calibration ({camera.width}x{camera.height}); skipped")
+            continue
+        wires = segment(image, cfg.segmentation)
+        wires.strength = None
+        segs[photo.seq] = wires
+        jpegs.append((photo.seq, photo.data))
+        if photo.capture is not None:
+            records[photo.seq] = photo.capture
+            priors[photo.seq] = prior_pose(photo.capture)
+        else:
+            warnings.append(f"photo {photo.seq}: no pose prior in the log")
+        if not wires.wires:
+            warnings.append(f"photo {photo.seq}: no wire found")
+        progress(f"segmentation {i + 1}/{n_total}: photo {photo.seq}, "
+                 f"{len(wires.wires)} wire(s)")
+    seconds["segmentation"] = time.monotonic() - t
+    if not any(w.wires for w in segs.values()):
+        raise ProcessError(f"{log_path}: no wire found in any of the {n_total} photos")
+
+    # 2. SfM, or the priors where it fails
+    t = time.monotonic()
+    points_enu = None
+    observations: list = []
+    eps_sfm = None
+    try:
+        sfm = run_sfm(jpegs, cal, records, workdir / "sfm", cfg.sfm, progress=progress)
+        warnings += sfm.warnings
+        poses = dict(sfm.poses)
+        for seq in sfm.unregistered:
+            if seq in priors:
+                poses[seq] = priors[seq]
+        points_enu, observations = sfm.points_enu, sfm.observations
+        eps_sfm = sfm.mean_reprojection_px
+        progress(f"SfM: {len(sfm.registered)}/{len(jpegs)} photos registered, "
+                 f"{len(points_enu)} points, {eps_sfm:.2f} px")
+    except SfmError as exc:
+        if len(priors) < 2:
+            raise ProcessError(f"{log_path}: {exc}, and the log has too few pose priors to "
+                               f"go on without it") from exc
+        warnings.append(f"Structure from Motion failed ({exc}); the cameras are the log's "
+                        f"pose priors, not refined by SfM")
+        poses = dict(priors)
+    seconds["sfm"] = time.monotonic() - t
+
+    # 3. which curve is which wire
+    t = time.monotonic()
+    curves = [c for c in sample_curves(segs, camera, cfg.association) if c.seq in poses]
+    doubt = 0.0 if eps_sfm is not None else _prior_doubt_px(records, camera)
+    assoc = associate(curves, poses, camera, points_enu, cfg.association, doubt)
+    warnings += assoc.warnings
+    points = (point_observations(camera, sorted(poses), points_enu, observations,
+                                 cfg.max_points) if points_enu is not None else None)
+    problem = build_problem(camera, poses, assoc, records, points, cfg.planes)
+    _drop_ground_structures(problem, assoc, points_enu, cfg, warnings)
+    warnings += assoc.ambiguity_warnings({t.group for t in problem.tracks})
+    if not problem.tracks:
+        raise ProcessError(f"{log_path}: no wire was seen in two photos; the photos do not "
+                           f"overlap on a wire")
+    progress(f"association: {len(problem.tracks)} wire(s) from {len(curves)} curves")
+    seconds["association"] = time.monotonic() - t
+
+    # 4. the minimisation
+    t = time.monotonic()
+    state0 = initial_state(problem)
+    e_w0, e_p0 = eps_w(problem, state0), eps_p(problem, state0)
+    refine = cfg.refine_cameras == "yes" or (cfg.refine_cameras == "auto" and e_p0 > 2.0)
+    progress(f"optimisation ({cfg.solver}): eps_W {e_w0:.2f}, eps_P {e_p0:.2f} px")
+    if cfg.solver == "paper":
+        sol = solve_paper(problem, cfg.paper)
+    else:
+        from dataclasses import replace
+
+        sol = solve_fast(problem, replace(cfg.fast, refine_cameras=refine), eps_s=e_p0)
+    e_w1, e_p1 = eps_w(problem, sol.state), eps_p(problem, sol.state)
+    progress(f"optimisation done: eps_W {e_w0:.2f} -> {e_w1:.2f}, eps_P {e_p0:.2f} -> "
+             f"{e_p1:.2f} px, {sol.evaluations} evaluations, {sol.seconds:.1f} s")
+    seconds["optimization"] = time.monotonic() - t
+
+    # 5. per wire
+    wires = []
+    for ti in range(len(problem.tracks)):
+        wr = fit_wire(problem, sol.state, ti, sol.catenaries[ti])
+        if wr.catenary is None:
+            warnings.append(f"wire {ti}: too few points for a catenary")
+        wires.append(wr)
+    seconds["total"] = time.monotonic() - t_start
+    metrics = {"eps_P_initial_px": e_p0, "eps_P_final_px": e_p1, "eps_W_initial": e_w0,
+               "eps_W_final": e_w1, "lambda": sol.lambda_, "optimizer": sol.optimizer,
+               "evaluations": sol.evaluations, "solver": cfg.solver,
+               "cameras_refined": bool(refine or cfg.solver == "paper"),
+               "seconds": {k: round(v, 2) for k, v in seconds.items()}}
+    return Reconstruction(str(log_path), camera, log.origin, n_total, segs, poses, priors,
+                          problem, sol, wires, metrics, warnings, cfg, points_enu, assoc)
+
+
+def _prior_doubt_px(records: dict, camera: CameraModel) -> float:
+    sig = [r.attitude_sigma_deg for r in records.values() if r.attitude_sigma_deg]
+    return 2.0 * camera.focal_px * np.radians(float(np.median(sig))) if sig else 20.0
+
+
+def _drop_ground_structures(problem: Problem, assoc: Association, points_enu, cfg, warnings
+                            ) -> None:
+    """Fence rails, kerbs and road edges look like wires from above: drop the tracks that
+    run less than ``min_wire_height_m`` over the ground the SfM points show."""
+    if points_enu is None or not len(points_enu):
+        return
+    state = initial_state(problem)
+    keep = []
+    for ti, track in enumerate(problem.tracks):
+        wr = fit_wire(problem, state, ti)
+        h = height_above_ground(wr.points_enu, points_enu)
+        if h is not None and h < cfg.min_wire_height_m:
+            warnings.append(f"a curve seen in {len(track.curves)} photos runs {h:.1f} m over "
+                            f"the ground (a fence, kerb or road edge?); not taken as a wire")
+            continue
+        keep.append(track)
+    used = sorted({t.plane for t in keep})
+    remap = {old: new for new, old in enumerate(used)}
+    for t in keep:
+        t.plane = remap[t.plane]
+    problem.offsets0 = np.asarray(problem.offsets0)[used]
+    problem.n_planes = len(used)
+    problem.tracks = keep
