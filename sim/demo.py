@@ -1,9 +1,9 @@
 """`wirescan demo`: the README's first command, on the built-in simulated flight.
 
 It simulates a drone survey of a distribution line (``sim world``), checks
-the flight log as a pilot would (``inspect``), and segments the wires in
-every photo (``segment``), writing overlays a person can look at. When the
-reconstruction stage lands (issue 6) it runs ``process`` here too.
+the flight log as a pilot would (``inspect``), reconstructs the wires in 3D
+(``process``: segmentation, SfM, the wire-plane minimisation, catenaries, the
+report) and scores the result against the simulator's truth.
 """
 
 from __future__ import annotations
@@ -14,15 +14,15 @@ import sys
 import time
 from pathlib import Path
 
-import cv2
-
 from capture.flightlog import FlightLog
 from capture.inspect_cmd import format_text
 from capture.summary import summarize
-from process.segment import segment
-from process.wires2d import draw_overlay
+from process.outputs import reconstruction_json, write_outputs
+from process.reconstruct import reconstruct
+from process.report import write_report
 
 from .scene import load_scene
+from .score import score
 from .world_flight import simulate_world_flight
 
 DEMO_SCENE = "drone-3wire"
@@ -46,22 +46,22 @@ def run(args: argparse.Namespace) -> int:
     log_path, truth_path = simulate_world_flight(load_scene(args.scene), out,
                                                  progress=lambda t: say("    " + t))
     say("2/3 inspecting the flight log")
-    flight = FlightLog.open(log_path)
-    print(format_text(summarize(flight)))
-    say("3/3 segmenting the wires in every photo")
-    seg_dir = out / "segmentation"
-    seg_dir.mkdir(parents=True, exist_ok=True)
-    counts = {}
-    for photo in flight.iter_photos():
-        img = photo.decode()
-        wires = segment(img)
-        stem = f"photo_{photo.seq:04d}"
-        (seg_dir / f"{stem}.json").write_text(json.dumps(wires.to_json()))
-        cv2.imwrite(str(seg_dir / f"{stem}_overlay.jpg"), draw_overlay(img, wires))
-        counts[photo.seq] = len(wires.wires)
-        say(f"    photo {photo.seq}: {len(wires.wires)} wire(s)")
-    true_wires = len(json.loads(truth_path.read_text())["wires"])
-    say(f"done: {len(counts)} photos, {true_wires} true wires, wires found per photo "
-        f"{list(counts.values())}")
-    print(f"\nresult: {out.resolve()}  (flight.mcap, truth.json, segmentation/*_overlay.jpg)")
+    print(format_text(summarize(FlightLog.open(log_path))))
+    say("3/3 reconstructing the wires (wirescan process)")
+    result = out / "result"
+    rec = reconstruct(log_path, result / "work", progress=lambda t: say("    " + t))
+    data = reconstruction_json(rec)
+    write_outputs(result, rec)
+    report = write_report(result, rec, data)
+    s = score(data, json.loads(truth_path.read_text()))
+    for w in s.wires:
+        if w.rec_id is None:
+            say(f"    true wire {w.true_id}: not found")
+        else:
+            say(f"    true wire {w.true_id}: median error {w.median_m:.3f} m, sag "
+                f"{w.sag_rec_m:.2f} m (true {w.sag_true_m:.2f} m), completeness "
+                f"{100 * w.completeness:.0f}%")
+    say(f"done: {s.found}/{len(s.wires)} true wires found, {s.extra_wires} extra")
+    print(f"\nresult: {report.resolve()}  (and reconstruction.json, wires.geojson, wires.las "
+          f"in {result.resolve()})")
     return 0
