@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import json
 from pathlib import Path
 
 import pytest
@@ -47,8 +48,12 @@ def test_usage_mistake_is_one_line() -> None:
 def test_demo_runs_end_to_end(tmp_path: Path) -> None:
     result = run_cli("demo", "--out", str(tmp_path / "demo"), timeout=600)
     assert result.returncode == 0, result.stderr
-    assert "result:" in result.stdout.splitlines()[-1]
+    last = result.stdout.splitlines()[-1]
+    assert "result:" in last and "report.html" in last
     inspect = run_cli("inspect", str(tmp_path / "demo" / "flight.mcap"))
     assert inspect.returncode == 0 and "Warnings:" not in inspect.stdout
-    overlays = sorted((tmp_path / "demo" / "segmentation").glob("*_overlay.jpg"))
-    assert len(overlays) == 11
+    out = tmp_path / "demo" / "result"
+    assert len(sorted((out / "overlays").glob("photo_*.jpg"))) == 11
+    rec = json.loads((out / "reconstruction.json").read_text())
+    assert len(rec["wires"]) >= 3
+    assert "3/3 true wires found" in result.stderr
