@@ -43,6 +43,8 @@ class ProcessConfig:
     refine_cameras: str = "auto"  # "auto": only where SfM is poor (eps_S > 2 px); "yes"; "no"
     max_points: int = 1500  # SfM points taking part in eps_P
     min_wire_height_m: float = 3.0  # curves lower over the ground are fences, kerbs, rails
+    max_azimuth_spread_deg: float = 2.0  # a track this far off the others' direction: no wire
+    max_wire_residual_px: float = 5.0  # a track no catenary fits better than this: no wire
     segmentation: SegmentConfig = field(default_factory=SegmentConfig)
     sfm: SfmConfig = field(default_factory=SfmConfig)
     association: AssociationConfig = field(default_factory=AssociationConfig)
@@ -158,6 +160,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
                                  cfg.max_points) if points_enu is not None else None)
     problem = build_problem(camera, poses, assoc, records, points, cfg.planes)
     _drop_ground_structures(problem, assoc, points_enu, cfg, warnings)
+    _drop_non_parallel(problem, cfg, warnings)
     warnings += assoc.ambiguity_warnings({t.group for t in problem.tracks})
     if not problem.tracks:
         raise ProcessError(f"{log_path}: no wire was seen in two photos; the photos do not "
@@ -204,6 +207,48 @@ def _prior_doubt_px(records: dict, camera: CameraModel) -> float:
     return 2.0 * camera.focal_px * np.radians(float(np.median(sig))) if sig else 20.0
 
 
+def _keep_tracks(problem: Problem, keep: list) -> None:
+    used = sorted({t.plane for t in keep})
+    remap = {old: new for new, old in enumerate(used)}
+    for t in keep:
+        t.plane = remap[t.plane]
+    problem.offsets0 = np.asarray(problem.offsets0)[used]
+    problem.n_planes = len(used)
+    problem.tracks = keep
+
+
+def _drop_non_parallel(problem: Problem, cfg: ProcessConfig, warnings: list[str]) -> None:
+    """Each track fitted alone (its own plane azimuth, cameras fixed): the wires of a line
+    run parallel, so a track far off the others' median azimuth, or that no catenary fits,
+    is a mix of curves of different wires (or another line) and would drag the common
+    plane normal: it is left out."""
+    from dataclasses import replace
+
+    if len(problem.tracks) < 2:
+        return
+    fits = []
+    for t in problem.tracks:
+        single = replace(problem, tracks=[replace(t, plane=0)], n_planes=1,
+                         offsets0=np.asarray(problem.offsets0)[[t.plane]], points=None)
+        sol = solve_fast(single, replace(cfg.fast, refine_cameras=False))
+        wr = fit_wire(single, sol.state, 0, sol.catenaries[0])
+        fits.append((sol.state.phi, wr.residual_px))
+    phis = np.array([f[0] for f in fits])
+    med = float(np.median(phis))
+    keep = []
+    for t, (phi, res_px) in zip(problem.tracks, fits):
+        off = abs(np.degrees(np.angle(np.exp(1j * (phi - med)))))
+        if off > cfg.max_azimuth_spread_deg:
+            warnings.append(f"a curve group seen in {len(t.curves)} photos runs {off:.1f} deg "
+                            f"off the other wires' direction; not taken as a wire")
+        elif res_px > cfg.max_wire_residual_px:
+            warnings.append(f"a curve group seen in {len(t.curves)} photos fits no catenary "
+                            f"({res_px:.1f} px rms); not taken as a wire")
+        else:
+            keep.append(t)
+    _keep_tracks(problem, keep)
+
+
 def _drop_ground_structures(problem: Problem, assoc: Association, points_enu, cfg, warnings
                             ) -> None:
     """Fence rails, kerbs and road edges look like wires from above: drop the tracks that
@@ -220,10 +265,4 @@ def _drop_ground_structures(problem: Problem, assoc: Association, points_enu, cf
                             f"the ground (a fence, kerb or road edge?); not taken as a wire")
             continue
         keep.append(track)
-    used = sorted({t.plane for t in keep})
-    remap = {old: new for new, old in enumerate(used)}
-    for t in keep:
-        t.plane = remap[t.plane]
-    problem.offsets0 = np.asarray(problem.offsets0)[used]
-    problem.n_planes = len(used)
-    problem.tracks = keep
+    _keep_tracks(problem, keep)

@@ -41,7 +41,7 @@ class SfmConfig:
     sequential_overlap: int = 6
     init_min_tri_angles_deg: tuple[float, ...] = (16.0, 4.0, 2.0)
     num_threads: int = 2
-    gravity_weight: float = 100.0  # of gravity against positions in the alignment
+    gravity_weight: float = 1.0  # of gravity against positions, beyond their sigmas
 
 
 @dataclass
@@ -181,7 +181,9 @@ def _extract(rec, names: dict[str, int], angle: float) -> SfmResult:
 
 def align(result: SfmResult, priors: dict[int, CaptureRecord], cfg: SfmConfig
           ) -> Similarity | None:
-    """Weighted similarity SfM -> enu from camera centres and gravity directions."""
+    """Similarity SfM -> enu from camera centres and gravity directions, each weighted by
+    its own sigma: the positions settle the rotation about the axes across the flight path
+    (to ~sigma/extent: RTK makes that hundredths of a degree), gravity the roll about it."""
     seqs = [s for s in result.registered if s in priors and not priors[s].extra.get("no_fix")]
     if len(seqs) < 3:
         return None
@@ -189,18 +191,18 @@ def align(result: SfmResult, priors: dict[int, CaptureRecord], cfg: SfmConfig
     b = np.array([priors[s].position_enu_m for s in seqs])
     sig = np.array([np.mean(priors[s].position_sigma_m or (1.0, 1.0, 1.0)) for s in seqs])
     w = 1.0 / np.maximum(sig, 1e-3) ** 2
-    w = w / w.sum()
-    ca, cb = w @ a, w @ b
+    ca, cb = (w @ a) / w.sum(), (w @ b) / w.sum()
     A, B = a - ca, b - cb
-    H = (A * w[:, None]).T @ B  # sum w a b^T
-    # gravity: each camera's gravity, seen in the SfM frame, must map to enu down
-    gw = cfg.gravity_weight * float(np.sum(w[:, None] * A * A))
+    s0 = float(np.sqrt(np.sum(w * np.sum(B * B, axis=1)) / max(np.sum(w * np.sum(A * A, axis=1)),
+                                                                1e-12)))
+    H = ((s0 * A) * w[:, None]).T @ B  # sum w a b^T, a in metres
     for s in seqs:
         g = priors[s].gravity_camera
         if g is None:
             continue
+        sigma_g = np.radians(max(priors[s].attitude_sigma_deg or 2.0, 0.01))
         g_sfm = result.poses[s].R_enu_camera @ np.asarray(g, float)
-        H += gw / len(seqs) * np.outer(g_sfm, [0.0, 0.0, -1.0])
+        H += cfg.gravity_weight / sigma_g ** 2 * np.outer(g_sfm, [0.0, 0.0, -1.0])
     U, _, Vt = np.linalg.svd(H)
     d = np.sign(np.linalg.det(Vt.T @ U.T))
     R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
