@@ -61,6 +61,7 @@ def main() -> None:
             acc.append(
                 f"{name:18s} {s.found}/{len(s.wires):<3d} {s.extra_wires:5d} "
                 f"{_f(med([w.median_m for w in matched]))} "
+                f"{_f(med([w.median_rel_m for w in matched if w.median_rel_m is not None]))} "
                 f"{_f(med([w.p95_m for w in matched]))} "
                 f"{_f(med([w.completeness for w in matched]), '{:.2f}')} "
                 f"{_f(med([w.sag_err_m for w in matched if w.sag_err_m is not None]))} "
@@ -80,7 +81,7 @@ def main() -> None:
                 f"{rec.solution.seconds:7.1f} {fw:9.2f} {fp:6.2f} | {sol.evaluations:6d} "
                 f"{sol.seconds:7.1f} {pw:9.2f} {pp:6.2f} | {pw / max(fw, 1e-9):6.2f}")
     print("\nAccuracy against truth (medians over the matched wires)")
-    print(f"{'scene':18s} found extra med_m   p95_m  compl sag_m  depth  cam_m  "
+    print(f"{'scene':18s} found extra med_m rel_m   p95_m  compl sag_m  depth  cam_m  "
           f"prior_m cam_deg prior_deg")
     print("\n".join(acc))
     print("\nSeconds per stage")

@@ -13,7 +13,7 @@ from capture.errors import WirescanError
 from .outputs import reconstruction_json, write_outputs
 from .reconstruct import SOLVERS, ProcessConfig, reconstruct
 from .report import write_report
-from .segment import METHODS, SegmentConfig
+from .segment import METHODS
 from .sfm import SfmConfig
 
 
@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     base = ProcessConfig()
     cfg = ProcessConfig(solver=args.solver, planes=args.planes,
                         refine_cameras=args.refine_cameras,
-                        segmentation=SegmentConfig(method=args.segmentation),
+                        segmentation=replace(base.segmentation, method=args.segmentation),
                         sfm=SfmConfig(max_image_size=args.sift_max_size),
                         paper=replace(base.paper, lam=args.lam,
                                       max_evaluations=args.max_evaluations))

@@ -24,6 +24,7 @@ from .fast_solver import FastConfig, Solution, solve_fast
 from .paper_solver import PaperConfig, solve_paper
 from .problem import Problem, eps_p, eps_w, initial_state
 from .segment import SegmentConfig, segment
+from .segment_ridge import RidgeConfig
 from .sfm import SfmConfig, SfmError, run_sfm
 from .wire_fit import WireResult, fit_wire, height_above_ground
 from .wires2d import Wires2D
@@ -45,7 +46,9 @@ class ProcessConfig:
     min_wire_height_m: float = 3.0  # curves lower over the ground are fences, kerbs, rails
     max_azimuth_spread_deg: float = 2.0  # a track this far off the others' direction: no wire
     max_wire_residual_px: float = 5.0  # a track no catenary fits better than this: no wire
-    segmentation: SegmentConfig = field(default_factory=SegmentConfig)
+    # weaker curves than `wirescan segment` reports: what is not a wire is sorted out in 3D
+    segmentation: SegmentConfig = field(default_factory=lambda: SegmentConfig(
+        ridge=RidgeConfig(min_confidence=0.05)))
     sfm: SfmConfig = field(default_factory=SfmConfig)
     association: AssociationConfig = field(default_factory=AssociationConfig)
     fast: FastConfig = field(default_factory=FastConfig)
@@ -160,7 +163,8 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
                                  cfg.max_points) if points_enu is not None else None)
     problem = build_problem(camera, poses, assoc, records, points, cfg.planes)
     _drop_ground_structures(problem, assoc, points_enu, cfg, warnings)
-    _drop_non_parallel(problem, cfg, warnings)
+    if eps_sfm is not None:  # on the priors alone every track is off by their doubt
+        _drop_non_parallel(problem, cfg, warnings)
     warnings += assoc.ambiguity_warnings({t.group for t in problem.tracks})
     if not problem.tracks:
         raise ProcessError(f"{log_path}: no wire was seen in two photos; the photos do not "
@@ -172,7 +176,8 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     t = time.monotonic()
     state0 = initial_state(problem)
     e_w0, e_p0 = eps_w(problem, state0), eps_p(problem, state0)
-    refine = cfg.refine_cameras == "yes" or (cfg.refine_cameras == "auto" and e_p0 > 2.0)
+    refine = cfg.refine_cameras == "yes" or (cfg.refine_cameras == "auto" and (
+        e_p0 > 2.0 or eps_sfm is None))
     progress(f"optimisation ({cfg.solver}): eps_W {e_w0:.2f}, eps_P {e_p0:.2f} px")
     if cfg.solver == "paper":
         sol = solve_paper(problem, cfg.paper)

@@ -33,6 +33,7 @@ class WireScore:
     sag_true_m: float | None = None
     sag_rec_m: float | None = None
     depth_err_rel: float | None = None
+    median_rel_m: float | None = None  # after removing the geo-reference's own error
 
     @property
     def sag_err_m(self) -> float | None:
@@ -66,6 +67,22 @@ def _true_sag(w: dict, p1: np.ndarray, p2: np.ndarray) -> float:
     return float(0.5 * (z(s1) + z(s2)) - z(0.5 * (s1 + s2)))
 
 
+def _georeference_error(rec: dict, truth: dict):
+    """The rigid motion that takes the reconstructed cameras onto the true ones (mean
+    rotation, then centroids): what is left after it is the relative error."""
+    true = {p["seq"]: p for p in truth["photos"]}
+    pairs = [(c, true[c["seq"]]) for c in rec["cameras"] if c["seq"] in true]
+    if len(pairs) < 2:
+        return None
+    M = sum(quat_to_matrix(t["q_enu_camera_xyzw"]) @ quat_to_matrix(c["q_enu_camera_xyzw"]).T
+            for c, t in pairs)
+    U, _, Vt = np.linalg.svd(M)
+    R = U @ np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+    cr = np.mean([c["position_enu_m"] for c, _ in pairs], axis=0)
+    ct = np.mean([t["position_enu_m"] for _, t in pairs], axis=0)
+    return lambda pts: (np.asarray(pts) - cr) @ R.T + ct
+
+
 def score(rec: dict, truth: dict) -> Score:
     cam = truth["camera"]
     model = CameraModel(cam["width"], cam["height"], np.array(cam["K"]).reshape(3, 3),
@@ -81,6 +98,7 @@ def score(rec: dict, truth: dict) -> Score:
     rec_pts = [np.asarray(w["points_enu_m"]).reshape(-1, 3) for w in rec["wires"]]
     trees = [cKDTree(p) for p in rec_pts]
     used: set[int] = set()
+    to_true = _georeference_error(rec, truth)
     out = []
     for tw in truth["wires"]:
         tp = np.asarray(tw["points_enu_m"])
@@ -95,7 +113,7 @@ def score(rec: dict, truth: dict) -> Score:
         best, best_med = None, np.inf
         for i, p in enumerate(rec_pts):
             med = float(np.median(true_tree.query(p)[0]))
-            if med < best_med:
+            if med < best_med and i not in used:  # one reconstructed wire per true wire
                 best, best_med = i, med
         if best is None or best_med > match_m:
             out.append(WireScore(tw["id"], None))
@@ -104,6 +122,8 @@ def score(rec: dict, truth: dict) -> Score:
         d = true_tree.query(rec_pts[best])[0]
         comp = float(np.mean(trees[best].query(visible)[0] < 0.5))
         ws = WireScore(tw["id"], best, float(np.median(d)), float(np.percentile(d, 95)), comp)
+        if to_true is not None:
+            ws.median_rel_m = float(np.median(true_tree.query(to_true(rec_pts[best]))[0]))
         rc = rec["wires"][best]["catenary"]
         if rc:
             p1, p2 = np.asarray(rc["span_start_enu_m"]), np.asarray(rc["span_end_enu_m"])

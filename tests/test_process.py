@@ -121,3 +121,23 @@ def test_no_wire_in_any_photo(tmp_path: Path) -> None:
     r = run_cli("process", str(log), "-o", str(tmp_path / "out"))
     assert r.returncode != 0 and "no wire found in any" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+@pytest.mark.slow
+def test_sfm_failure_falls_back_to_the_priors(drone, monkeypatch, tmp_path: Path) -> None:
+    """SfM fails altogether (forced): the run says so and places the wires from the
+    priors (RTK here), refining the cameras on the wires alone."""
+    import process.reconstruct as rc
+    from process.sfm import SfmError
+
+    def fail(*args, **kwargs):
+        raise SfmError("Structure from Motion registered fewer than two photos")
+
+    monkeypatch.setattr(rc, "run_sfm", fail)
+    rec = reconstruct(drone[0].log_path, tmp_path / "work", progress=lambda t: None)
+    assert any("Structure from Motion failed" in w for w in rec.warnings)
+    s = score(reconstruction_json(rec), drone[2])
+    assert s.found >= 2  # measured: 2 of 3, 0.47 m median, sag within 3 cm
+    for w in s.wires:
+        if w.rec_id is not None:
+            assert w.median_m < 1.0 and w.sag_err_m < 0.10, w
