@@ -35,7 +35,7 @@ class AssociationConfig:
     max_points: int = 250  # per curve
     sweep_steps: int = 48  # planes in the sweep (geometric spacing)
     sweep_near_m: float = 2.0
-    agree_px: float = 6.0  # two curves of one wire agree within this (plus pose doubt)
+    agree_px: float = 6.0  # two curves of one wire agree within this at 2400 px (+ pose doubt)
     ambiguity_ratio: float = 1.5
     min_overlap: float = 0.15  # of the shorter curve, along the wire
 
@@ -114,7 +114,7 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
     base = float(np.mean(state.c @ state.normal))
     far = max(4.0 * reference_distance(pose_list, points_enu), 4.0 * cfg.sweep_near_m)
     dists = np.geomspace(cfg.sweep_near_m, far, cfg.sweep_steps)
-    tol = cfg.agree_px + pose_doubt_px
+    tol = cfg.agree_px * max(1.0, camera.width / 2400.0) + pose_doubt_px
 
     # cast every curve on every plane of the sweep
     cast_sz: list[list[np.ndarray | None]] = []
