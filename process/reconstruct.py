@@ -18,7 +18,7 @@ from capture.errors import WirescanError
 from capture.flightlog import FlightLog
 
 from .associate import Association, AssociationConfig, associate, sample_curves
-from .build_problem import build_problem, point_observations, prior_pose
+from .build_problem import build_problem, plane_assignment, point_observations, prior_pose
 from .camera_model import CameraModel, Pose
 from .fast_solver import FastConfig, Solution, solve_fast
 from .paper_solver import PaperConfig, solve_paper
@@ -164,7 +164,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     problem = build_problem(camera, poses, assoc, records, points, cfg.planes)
     _drop_ground_structures(problem, assoc, points_enu, cfg, warnings)
     if eps_sfm is not None:  # on the priors alone every track is off by their doubt
-        _drop_non_parallel(problem, cfg, warnings)
+        _drop_non_parallel(problem, assoc, cfg, warnings)
     warnings += assoc.ambiguity_warnings({t.group for t in problem.tracks})
     if not problem.tracks:
         raise ProcessError(f"{log_path}: no wire was seen in two photos; the photos do not "
@@ -212,17 +212,20 @@ def _prior_doubt_px(records: dict, camera: CameraModel) -> float:
     return 2.0 * camera.focal_px * np.radians(float(np.median(sig))) if sig else 20.0
 
 
-def _keep_tracks(problem: Problem, keep: list) -> None:
-    used = sorted({t.plane for t in keep})
-    remap = {old: new for new, old in enumerate(used)}
-    for t in keep:
-        t.plane = remap[t.plane]
-    problem.offsets0 = np.asarray(problem.offsets0)[used]
-    problem.n_planes = len(used)
+def _keep_tracks(problem: Problem, keep: list, assoc: Association, n_planes: int | None
+                 ) -> None:
+    """Only ``keep``; with a k-plane configuration the planes are formed again from the
+    kept wires (a dropped group must not claim a plane)."""
+    labels, offsets = plane_assignment([assoc.offsets[t.group] for t in keep], n_planes)
+    for t, lab in zip(keep, labels):
+        t.plane = lab
+    problem.offsets0 = np.asarray(offsets, float)
+    problem.n_planes = len(offsets)
     problem.tracks = keep
 
 
-def _drop_non_parallel(problem: Problem, cfg: ProcessConfig, warnings: list[str]) -> None:
+def _drop_non_parallel(problem: Problem, assoc: Association, cfg: ProcessConfig,
+                       warnings: list[str]) -> None:
     """Each track fitted alone (its own plane azimuth, cameras fixed): the wires of a line
     run parallel, so a track far off the others' median azimuth, or that no catenary fits,
     is a mix of curves of different wires (or another line) and would drag the common
@@ -251,7 +254,7 @@ def _drop_non_parallel(problem: Problem, cfg: ProcessConfig, warnings: list[str]
                             f"({res_px:.1f} px rms); not taken as a wire")
         else:
             keep.append(t)
-    _keep_tracks(problem, keep)
+    _keep_tracks(problem, keep, assoc, cfg.planes)
 
 
 def _drop_ground_structures(problem: Problem, assoc: Association, points_enu, cfg, warnings
@@ -270,4 +273,4 @@ def _drop_ground_structures(problem: Problem, assoc: Association, points_enu, cf
                             f"the ground (a fence, kerb or road edge?); not taken as a wire")
             continue
         keep.append(track)
-    _keep_tracks(problem, keep)
+    _keep_tracks(problem, keep, assoc, cfg.planes)
