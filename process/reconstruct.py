@@ -25,7 +25,8 @@ from .paper_solver import PaperConfig, solve_paper
 from .problem import Problem, eps_p, eps_w, initial_state
 from .segment import SegmentConfig, segment
 from .segment_ridge import RidgeConfig
-from .sfm import SfmConfig, SfmError, run_sfm
+from .prior_points import triangulate_from_priors
+from .sfm import SfmConfig, SfmError, image_name, run_sfm
 from .wire_fit import WireResult, fit_wire, height_above_ground
 from .wires2d import Wires2D
 
@@ -148,9 +149,13 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
         if len(priors) < 2:
             raise ProcessError(f"{log_path}: {exc}, and the log has too few pose priors to "
                                f"go on without it") from exc
-        warnings.append(f"Structure from Motion failed ({exc}); the cameras are the log's "
-                        f"pose priors, not refined by SfM")
         poses = dict(priors)
+        points_enu, observations = triangulate_from_priors(
+            workdir / "sfm" / "database.db", {image_name(s): s for s in poses}, camera, poses,
+            max_px=3 * _prior_doubt_px(records, camera))
+        warnings.append(f"Structure from Motion failed ({exc}); the cameras are the log's "
+                        f"pose priors, and {len(points_enu)} matched points were triangulated "
+                        f"from them")
     seconds["sfm"] = time.monotonic() - t
 
     # 3. which curve is which wire
@@ -159,8 +164,10 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     doubt = 0.0 if eps_sfm is not None else _prior_doubt_px(records, camera)
     assoc = associate(curves, poses, camera, points_enu, cfg.association, doubt)
     warnings += assoc.warnings
+    # points triangulated from the priors tell where the ground is, but they carry the
+    # priors' errors: they take no part in refining the cameras
     points = (point_observations(camera, sorted(poses), points_enu, observations,
-                                 cfg.max_points) if points_enu is not None else None)
+                                 cfg.max_points) if eps_sfm is not None else None)
     problem = build_problem(camera, poses, assoc, records, points, cfg.planes)
     _drop_ground_structures(problem, assoc, points_enu, cfg, warnings)
     if eps_sfm is not None:  # on the priors alone every track is off by their doubt

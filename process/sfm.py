@@ -70,6 +70,11 @@ class SfmResult:
     seconds: float = 0.0
 
 
+def image_name(seq: int) -> str:
+    """The file name of photo ``seq`` in the SfM work folder and database."""
+    return f"{seq:06d}.jpg"
+
+
 def _camera(cal: Calibration) -> tuple[str, str]:
     fx, fy, cx, cy = cal.fx, cal.fy, cal.cx, cal.cy
     D = list(cal.D)
@@ -97,7 +102,7 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
     images.mkdir(parents=True)
     names = {}
     for seq, data in photos:
-        name = f"{seq:06d}.jpg"
+        name = image_name(seq)
         (images / name).write_bytes(data)
         names[name] = seq
     db = str(workdir / "database.db")

@@ -124,20 +124,23 @@ def test_no_wire_in_any_photo(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_sfm_failure_falls_back_to_the_priors(drone, monkeypatch, tmp_path: Path) -> None:
-    """SfM fails altogether (forced): the run says so and places the wires from the
-    priors (RTK here), refining the cameras on the wires alone."""
-    import process.reconstruct as rc
-    from process.sfm import SfmError
+def test_sfm_failure_falls_back_to_the_priors(drone, tmp_path: Path) -> None:
+    """The mapper cannot start (an impossible initial triangulation angle): the run says
+    so, triangulates the matched features from the priors (RTK here: they show the ground,
+    so fence rails are still dropped) and places the wires, refining the cameras on the
+    wires alone."""
+    from process.reconstruct import ProcessConfig
+    from process.sfm import SfmConfig
 
-    def fail(*args, **kwargs):
-        raise SfmError("Structure from Motion registered fewer than two photos")
-
-    monkeypatch.setattr(rc, "run_sfm", fail)
-    rec = reconstruct(drone[0].log_path, tmp_path / "work", progress=lambda t: None)
-    assert any("Structure from Motion failed" in w for w in rec.warnings)
+    cfg = ProcessConfig(sfm=SfmConfig(init_min_tri_angles_deg=(89.0,)))
+    rec = reconstruct(drone[0].log_path, tmp_path / "work", cfg, progress=lambda t: None)
+    fell_back = [w for w in rec.warnings if "Structure from Motion failed" in w]
+    assert fell_back and "matched points were triangulated" in fell_back[0]
+    assert rec.sfm_points is not None and len(rec.sfm_points) > 1000
     s = score(reconstruction_json(rec), drone[2])
-    assert s.found >= 2  # measured: 2 of 3, 0.47 m median, sag within 3 cm
+    # a degraded mode, with its own tolerance: measured 2-3 of 3 wires, 0.5-1.0 m median
+    # error, sag within 0.1 m (the priors' 0.5 deg attitude, 35 px at 33 m, unrefined by SfM)
+    assert s.found >= 2
     for w in s.wires:
         if w.rec_id is not None:
-            assert w.median_m < 1.0 and w.sag_err_m < 0.10, w
+            assert w.median_m < 1.5 and w.sag_err_m < 0.2, w
