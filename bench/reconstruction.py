@@ -22,13 +22,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from process.outputs import reconstruction_json  # noqa: E402
-from process.paper_solver import PaperConfig, solve_paper  # noqa: E402
-from process.problem import eps_p, eps_w  # noqa: E402
-from process.reconstruct import ProcessError, reconstruct  # noqa: E402
-from sim.scene import load_scene  # noqa: E402
-from sim.score import score  # noqa: E402
-from sim.world_flight import simulate_world_flight  # noqa: E402
+from process.outputs import reconstruction_json
+from process.paper_solver import PaperConfig, solve_paper
+from process.problem import eps_p, eps_w
+from process.reconstruct import ProcessError, reconstruct
+from sim.scene import load_scene
+from sim.score import score
+from sim.world_flight import simulate_world_flight
 
 SCENES = "drone-3wire,drone-noisy,handheld-6wire,corridor,handheld-degraded"
 
@@ -54,10 +54,13 @@ def main() -> None:
             except ProcessError as exc:
                 acc.append(f"{name:18s} failed: {exc}")
                 continue
+            except Exception as exc:  # a bug: say which scene, go on with the others
+                acc.append(f"{name:18s} crashed: {type(exc).__name__}: {exc}")
+                continue
             data = reconstruction_json(rec)
             s = score(data, json.loads(truth_path.read_text()))
             matched = [w for w in s.wires if w.rec_id is not None]
-            med = lambda xs: float(np.median(xs)) if xs else None  # noqa: E731
+            med = lambda xs: float(np.median(xs)) if xs else None
             acc.append(
                 f"{name:18s} {s.found}/{len(s.wires):<3d} {s.extra_wires:5d} "
                 f"{_f(med([w.median_m for w in matched]))} "
@@ -68,6 +71,7 @@ def main() -> None:
                 f"{_f(med([100 * w.depth_err_rel for w in matched]), '{:.2f}%')} "
                 f"{_f(s.camera_err_m)} {_f(s.prior_err_m)} {_f(s.camera_rot_deg)} "
                 f"{_f(s.prior_rot_deg)}")
+            print(acc[-1], flush=True)
             sec = rec.metrics["seconds"]
             speed.append(f"{name:18s} {t_sim:7.1f} {sec['segmentation']:7.1f} {sec['sfm']:7.1f} "
                          f"{sec['association']:7.1f} {sec['optimization']:7.1f} "

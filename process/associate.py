@@ -189,8 +189,8 @@ def _group(curves: list[Curve], cost: np.ndarray, cast_sz, tol: float
     best = cost.min(axis=2)
     group_of = list(range(n))
     members: dict[int, list[int]] = {i: [i] for i in range(n)}
-    order = sorted(((best[a, b], a, b) for a in range(n) for b in range(a + 1, n)
-                    if best[a, b] < tol))
+    order = sorted((best[a, b], a, b) for a in range(n) for b in range(a + 1, n)
+                    if best[a, b] < tol)
     mid = cost.shape[2] // 2
     for _, a, b in order:
         ga, gb = group_of[a], group_of[b]

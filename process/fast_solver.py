@@ -33,7 +33,6 @@ from scipy.spatial.transform import Rotation
 from .catenary import Catenary
 from .problem import Problem, State, apply_increments, cast, reprojection_px, retriangulate
 
-
 DEBUG = False
 GAUGE_RAD = 1e-5  # sigma of the mean rotation increment of the cameras
 

@@ -38,7 +38,9 @@ def reconstruction_json(rec: Reconstruction) -> dict[str, Any]:
         wires.append({"id": i, "plane": {"normal_enu": _r(w.normal, 6),
                                          "offset_m": round(w.offset_m, 4)},
                       "points_enu_m": _r(w.points_enu, 3), "catenary": cat,
-                      "support_images": w.support, "residual_px": round(w.residual_px, 3),
+                      "support_images": w.support,
+                      "residual_px": round(w.residual_px, 3) if np.isfinite(w.residual_px)
+                      else None,
                       "plane_index": rec.problem.tracks[w.track].plane,
                       "inlier_points": w.inliers, "outlier_points": w.outliers})
     cams = []

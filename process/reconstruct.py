@@ -22,10 +22,10 @@ from .build_problem import build_problem, plane_assignment, point_observations, 
 from .camera_model import CameraModel, Pose
 from .fast_solver import FastConfig, Solution, solve_fast
 from .paper_solver import PaperConfig, solve_paper
+from .prior_points import triangulate_from_priors
 from .problem import Problem, eps_p, eps_w, initial_state
 from .segment import SegmentConfig, segment
 from .segment_ridge import RidgeConfig
-from .prior_points import triangulate_from_priors
 from .sfm import SfmConfig, SfmError, image_name, run_sfm
 from .wire_fit import WireResult, fit_wire, height_above_ground
 from .wires2d import Wires2D
@@ -256,7 +256,7 @@ def _drop_non_parallel(problem: Problem, assoc: Association, cfg: ProcessConfig,
         if off > cfg.max_azimuth_spread_deg:
             warnings.append(f"a curve group seen in {len(t.curves)} photos runs {off:.1f} deg "
                             f"off the other wires' direction; not taken as a wire")
-        elif res_px > cfg.max_wire_residual_px:
+        elif not res_px <= cfg.max_wire_residual_px:  # NaN: no catenary at all
             warnings.append(f"a curve group seen in {len(t.curves)} photos fits no catenary "
                             f"({res_px:.1f} px rms); not taken as a wire")
         else:

@@ -164,7 +164,7 @@ def write_report(out: Path, rec: Reconstruction, reconstruction: dict) -> Path:
     rows = "".join(
         f"<tr><td>{i}</td><td>{len(w['support_images'])}</td><td>{w['plane']['offset_m']:.2f}"
         f"</td><td>{'' if not w['catenary'] else w['catenary']['sag_m']}</td><td>"
-        f"{'' if not w['catenary'] else w['catenary']['a_m']}</td><td>{w['residual_px']}</td>"
+        f"{'' if not w['catenary'] else w['catenary']['a_m']}</td><td>{w['residual_px'] if w['residual_px'] is not None else ''}</td>"
         f"<td>{min(p[2] for p in w['points_enu_m']):.2f}</td></tr>"
         for i, w in enumerate(reconstruction["wires"]))
     sec = m["seconds"]

@@ -66,7 +66,10 @@ def fit_catenary(s: np.ndarray, z: np.ndarray, w: np.ndarray, start: Catenary | 
 
     r = least_squares(f, [start.s0_m, start.z0_m, np.log(max(start.a_m, 1e-3))],
                       loss="soft_l1", f_scale=3.0)
-    return Catenary(float(np.exp(r.x[2])), float(r.x[0]), float(r.x[1]))
+    cat = Catenary(float(np.exp(r.x[2])), float(r.x[0]), float(r.x[1]))
+    with np.errstate(over="ignore", invalid="ignore"):
+        finite = np.all(np.isfinite(cat.z(np.array([s.min(), s.max()]))))
+    return cat if finite and cat.a_m > 0.05 * np.ptp(s) else None  # no wire hangs that way
 
 
 def fit_wire(p: Problem, state: State, ti: int, start: Catenary | None = None,
@@ -88,6 +91,8 @@ def fit_wire(p: Problem, state: State, ti: int, start: Catenary | None = None,
             res_px = np.abs(z - cat.z(s)) / np.cosh(np.clip((s - cat.s0_m) / cat.a_m, -50, 50)) * w
             keep = res_px < max(outlier_px, 3.0 * 1.4826 * float(np.median(res_px)))
             cat = fit_catenary(s[keep], z[keep], w[keep], cat) or cat
+    if cat is None:
+        keep = np.isfinite(z)
     ks, kz, kw = s[keep], z[keep], w[keep]
     lo, hi = (float(np.min(ks)), float(np.max(ks))) if len(ks) else (0.0, 0.0)
     n = max(2, int(np.ceil((hi - lo) / spacing_m)) + 1)
@@ -99,7 +104,7 @@ def fit_wire(p: Problem, state: State, ti: int, start: Catenary | None = None,
     for b, grp in _groups(bins[order], order):
         zg[b] = np.median(kz[grp])
     rms_m = float(np.sqrt(np.mean((kz - cat.z(ks)) ** 2))) if cat is not None else None
-    res_px = float(np.sqrt(np.mean(((kz - cat.z(ks)) * kw) ** 2))) if cat is not None else 0.0
+    res_px = float(np.sqrt(np.mean(((kz - cat.z(ks)) * kw) ** 2))) if cat is not None else np.nan
     normal, along = state.normal, state.along
     off = float(state.offsets[track.plane])
     pts = np.outer(grid, along) + off * normal + np.outer(zg, [0.0, 0.0, 1.0])
@@ -125,6 +130,7 @@ def height_above_ground(points_enu: np.ndarray, ground_enu: np.ndarray | None,
 
     tree = cKDTree(ground_enu[:, :2])
     heights = []
+    points_enu = points_enu[np.all(np.isfinite(points_enu), axis=1)]
     for pt in points_enu[:: max(1, len(points_enu) // 50)]:
         near = tree.query_ball_point(pt[:2], radius_m)
         if len(near) >= 5:

@@ -63,7 +63,7 @@ def _true_sag(w: dict, p1: np.ndarray, p2: np.ndarray) -> float:
     along = np.array([-n[1], n[0], 0.0])
     a = c["a_m"]
     s1, s2 = (p1 - v) @ along, (p2 - v) @ along
-    z = lambda s: a * (np.cosh(s / a) - 1)  # noqa: E731
+    z = lambda s: a * (np.cosh(s / a) - 1)
     return float(0.5 * (z(s1) + z(s2)) - z(0.5 * (s1 + s2)))
 
 
@@ -147,5 +147,5 @@ def score(rec: dict, truth: dict) -> Score:
         r_ref.append(rotation_angle_deg(quat_to_matrix(c["q_enu_camera_xyzw"]),
                                         quat_to_matrix(p["q_enu_camera_xyzw"])))
         r_pri.append(p["prior_rotation_error_deg"])
-    med = lambda v: float(np.median(v)) if v else float("nan")  # noqa: E731
+    med = lambda v: float(np.median(v)) if v else float("nan")
     return Score(out, len(rec_pts) - len(used), med(e_ref), med(e_pri), med(r_ref), med(r_pri))

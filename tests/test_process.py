@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_cli, write_full_log
 
 from process.outputs import reconstruction_json, write_outputs
 from process.paper_solver import PaperConfig, solve_paper
@@ -17,8 +18,6 @@ from process.report import write_report
 from sim.scene import load_scene
 from sim.score import score
 from sim.world_flight import simulate_world_flight
-
-from conftest import run_cli, write_full_log
 
 
 @pytest.fixture(scope="module")
