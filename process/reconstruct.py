@@ -274,6 +274,10 @@ def _drop_ground_structures(problem: Problem, assoc: Association, points_enu, cf
     keep = []
     for ti, track in enumerate(problem.tracks):
         wr = fit_wire(problem, state, ti)
+        if len(wr.points_enu) < 2:
+            warnings.append(f"a curve group seen in {len(track.curves)} photos does not meet "
+                            f"its plane; not taken as a wire")
+            continue
         h = height_above_ground(wr.points_enu, points_enu)
         if h is not None and h < cfg.min_wire_height_m:
             warnings.append(f"a curve seen in {len(track.curves)} photos runs {h:.1f} m over "

@@ -84,6 +84,9 @@ def fit_wire(p: Problem, state: State, ti: int, start: Catenary | None = None,
         W.append(np.full(valid.sum(), p.camera.focal_px / max(delta, 1e-6)))
         who.append(np.full(valid.sum(), cv.seq))
     s, z, w, seq = (np.concatenate(v) for v in (S, Z, W, who))
+    if len(s) < 2:  # no ray of it meets its plane
+        return WireResult(ti, state.normal, float(state.offsets[track.plane]), state.along,
+                          np.zeros((0, 3)), None, (0.0, 0.0), None, np.nan, [], 0, len(s))
     cat = fit_catenary(s, z, w, start)
     keep = np.ones(len(s), bool)
     if cat is not None:
