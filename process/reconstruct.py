@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from capture.errors import WirescanError
+from capture.errors import UndecodableImageError, WirescanError
 from capture.flightlog import FlightLog
 
 from .associate import Association, AssociationConfig, associate, sample_curves
@@ -100,14 +100,18 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
         raise ProcessError(f"{log_path}: one photo only; a wire in 3D needs at least two "
                            f"photos from different places")
 
-    # 1. segmentation, one photo at a time (a long flight is never all in memory)
+    # 1. segmentation, one decoded photo at a time (the JPEGs are kept for SfM)
     t = time.monotonic()
     segs: dict[int, Wires2D] = {}
     jpegs: list[tuple[int, bytes]] = []
     priors: dict[int, Pose] = {}
     records = {}
     for i, photo in enumerate(log.iter_photos()):
-        image = photo.decode()
+        try:
+            image = photo.decode()
+        except UndecodableImageError as exc:
+            warnings.append(f"photo {photo.seq}: {exc}; skipped")
+            continue
         if (image.shape[1], image.shape[0]) != (camera.width, camera.height):
             warnings.append(f"photo {photo.seq}: {image.shape[1]}x{image.shape[0]} does not "
                             f"match the calibration ({camera.width}x{camera.height}); skipped")
