@@ -32,8 +32,8 @@ from scipy.spatial.transform import Rotation
 
 from .catenary import Catenary
 from .problem import Problem, State, apply_increments, cast, reprojection_px, retriangulate
+from .wire_fit import parabola_catenary
 
-DEBUG = False
 GAUGE_RAD = 1e-5  # sigma of the mean rotation increment of the cameras
 
 
@@ -63,14 +63,7 @@ def initial_catenary(p: Problem, state: State, track_index: int) -> Catenary:
     track = p.tracks[track_index]
     idx = p.cam_index
     sz = np.vstack([cast(state, idx[c.seq], c.rays, track.plane)[0] for c in track.curves])
-    s, z = sz[:, 0], sz[:, 1]
-    sm = float(np.mean(s))
-    c2, c1, c0 = np.polyfit(s - sm, z, 2)
-    c2 = max(c2, 1.0 / (2 * 2e4))  # straight or bent the wrong way: a very taut wire
-    a = 1.0 / (2 * c2)
-    s0 = sm - c1 / (2 * c2)
-    z0 = c0 - c1 ** 2 / (4 * c2)
-    return Catenary(float(a), float(s0), float(z0))
+    return parabola_catenary(sz[:, 0], sz[:, 1])
 
 
 class _Layout:
@@ -157,16 +150,10 @@ def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | No
         return np.concatenate(out)
 
     sparsity = _sparsity(p, lay, use_points)
-    r0 = residuals(x0)
     res = least_squares(residuals, x0, jac_sparsity=sparsity, method="trf", loss=cfg.loss,
                         f_scale=cfg.f_scale, x_scale="jac", tr_solver="lsmr",
                         max_nfev=cfg.max_nfev)
     state, cats = lay.unpack(p, res.x)
-    if DEBUG:
-        r1 = residuals(res.x)
-        nw = sum(len(c.rays) for t in p.tracks for c in t.curves)
-        for name, sl in (("wire", slice(0, nw)), ("rest", slice(nw, None))):
-            print(name, float(np.sum(r0[sl] ** 2)), "->", float(np.sum(r1[sl] ** 2)))
     lam = (cfg.sigma_wire_px / sigma_p) ** 2 if use_points else None
     return Solution(state, cats, int(res.nfev + res.njev * _groups(sparsity)),
                     time.monotonic() - start, "scipy least_squares (trf, sparse)", lam,

@@ -48,16 +48,23 @@ class WireResult:
         return self.to_enu(np.array([self.catenary.s0_m]), np.array([self.catenary.z0_m]))[0]
 
 
+def parabola_catenary(s: np.ndarray, z: np.ndarray) -> Catenary:
+    """A parabola through the points, read as a catenary (a start for the real fit); one
+    straight or bent the wrong way becomes a very taut wire."""
+    sm = float(np.mean(s))
+    c2, c1, c0 = np.polyfit(s - sm, z, 2)
+    c2 = max(c2, 1.0 / 4e4)
+    return Catenary(float(1 / (2 * c2)), float(sm - c1 / (2 * c2)),
+                    float(c0 - c1 ** 2 / (4 * c2)))
+
+
 def fit_catenary(s: np.ndarray, z: np.ndarray, w: np.ndarray, start: Catenary | None = None
                  ) -> Catenary | None:
     """Robust least squares of ``z(s)`` (weights ``w`` turn metres into pixels)."""
     if len(s) < 6 or np.ptp(s) < 1e-3:
         return None
     if start is None:
-        sm = float(np.mean(s))
-        c2, c1, c0 = np.polyfit(s - sm, z, 2)
-        c2 = max(c2, 1.0 / 4e4)
-        start = Catenary(1 / (2 * c2), sm - c1 / (2 * c2), c0 - c1 ** 2 / (4 * c2))
+        start = parabola_catenary(s, z)
 
     def f(x: np.ndarray) -> np.ndarray:
         a = np.exp(x[2])
