@@ -205,8 +205,12 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     wires = []
     for ti in range(len(problem.tracks)):
         wr = fit_wire(problem, sol.state, ti, sol.catenaries[ti])
+        if len(wr.points_enu) < 2:
+            warnings.append(f"a wire seen in {len(problem.tracks[ti].curves)} photos could not "
+                            f"be placed on its plane; left out")
+            continue
         if wr.catenary is None:
-            warnings.append(f"wire {ti}: too few points for a catenary")
+            warnings.append(f"wire {len(wires)}: no catenary fits its points")
         wires.append(wr)
     seconds["total"] = time.monotonic() - t_start
     metrics = {"eps_P_initial_px": e_p0, "eps_P_final_px": e_p1, "eps_W_initial": e_w0,

@@ -34,7 +34,9 @@ def overlays(rec: Reconstruction, out: Path, max_width: int = 1600) -> list[tupl
     out.mkdir(parents=True, exist_ok=True)
     st, prob = rec.solution.state, rec.problem
     idx = prob.cam_index
-    assigned = {(cv.seq, cv.wire2d_id): ti for ti, t in enumerate(prob.tracks) for cv in t.curves}
+    wire_of_track = {wr.track: wi for wi, wr in enumerate(rec.wires)}
+    assigned = {(cv.seq, cv.wire2d_id): wire_of_track.get(ti)
+                for ti, t in enumerate(prob.tracks) for cv in t.curves}
     files = []
     for photo in FlightLog.open(rec.log_path).iter_photos():
         if photo.seq not in rec.segs:
