@@ -138,8 +138,8 @@ def test_sfm_failure_falls_back_to_the_priors(drone, tmp_path: Path) -> None:
     assert rec.sfm_points is not None and len(rec.sfm_points) > 1000
     s = score(reconstruction_json(rec), drone[2])
     # a degraded mode: wires placed from the priors (0.5 deg attitude: 35 px at 33 m),
-    # unrefined by SfM. Measured over five runs: 2-3 of 3 wires matched (median within the
-    # score's 1 m match or 3x the geo-reference shift), 0.5-2.0 m median error, sag from 2 cm
+    # unrefined by SfM. Measured in session 2's runs: 2-3 of 3 wires matched (median within
+    # the score's 1 m match or 3x the geo shift), 0.5-2.0 m median error, sag from 2 cm
     # to 1 m off. Only that the run goes on and finds the wires is asserted; the accuracy of
     # this mode is an open item of issue 6.
     assert s.found >= 2
