@@ -165,14 +165,9 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
 
 def _pair_cost(sz_a, tree_b, sz_b, tree_a, cfg: AssociationConfig) -> float:
     """Median distance (m) between two cast curves over the part where both exist."""
-    if sz_a is None or sz_b is None:
+    if sz_a is None or sz_b is None or _overlap(sz_a, sz_b) < max(cfg.min_overlap, 1e-12):
         return np.inf
     lo, hi = max(sz_a[:, 0].min(), sz_b[:, 0].min()), min(sz_a[:, 0].max(), sz_b[:, 0].max())
-    if hi <= lo:
-        return np.inf
-    shorter = min(np.ptp(sz_a[:, 0]), np.ptp(sz_b[:, 0]))
-    if hi - lo < cfg.min_overlap * shorter:
-        return np.inf
     ina = sz_a[(sz_a[:, 0] >= lo) & (sz_a[:, 0] <= hi)]
     inb = sz_b[(sz_b[:, 0] >= lo) & (sz_b[:, 0] <= hi)]
     if len(ina) < 3 or len(inb) < 3:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -66,7 +66,6 @@ class Reconstruction:
     origin: object
     photos_total: int
     segs: dict[int, Wires2D]
-    poses_sfm: dict[int, Pose]
     priors: dict[int, Pose]
     problem: Problem | None
     solution: Solution | None
@@ -75,7 +74,6 @@ class Reconstruction:
     warnings: list[str]
     config: ProcessConfig
     sfm_points: np.ndarray | None = None
-    association: Association | None = None
 
 
 def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = ProcessConfig(),
@@ -193,8 +191,6 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     if cfg.solver == "paper":
         sol = solve_paper(problem, cfg.paper)
     else:
-        from dataclasses import replace
-
         sol = solve_fast(problem, replace(cfg.fast, refine_cameras=refine), eps_s=e_p0)
     e_w1, e_p1 = eps_w(problem, sol.state), eps_p(problem, sol.state)
     progress(f"optimisation done: eps_W {e_w0:.2f} -> {e_w1:.2f}, eps_P {e_p0:.2f} -> "
@@ -218,8 +214,8 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
                "evaluations": sol.evaluations, "solver": cfg.solver,
                "cameras_refined": bool(refine or cfg.solver == "paper"),
                "seconds": {k: round(v, 2) for k, v in seconds.items()}}
-    return Reconstruction(str(log_path), camera, log.origin, n_total, segs, poses, priors,
-                          problem, sol, wires, metrics, warnings, cfg, points_enu, assoc)
+    return Reconstruction(str(log_path), camera, log.origin, n_total, segs, priors,
+                          problem, sol, wires, metrics, warnings, cfg, points_enu)
 
 
 def _prior_doubt_px(records: dict, camera: CameraModel) -> float:
@@ -245,8 +241,6 @@ def _drop_non_parallel(problem: Problem, assoc: Association, cfg: ProcessConfig,
     run parallel, so a track far off the others' median azimuth, or that no catenary fits,
     is a mix of curves of different wires (or another line) and would drag the common
     plane normal: it is left out."""
-    from dataclasses import replace
-
     if len(problem.tracks) < 2:
         return
     fits = []
