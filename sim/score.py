@@ -67,6 +67,30 @@ def _true_sag(w: dict, p1: np.ndarray, p2: np.ndarray) -> float:
     return float(0.5 * (z(s1) + z(s2)) - z(0.5 * (s1 + s2)))
 
 
+class _Polyline:
+    """Distances to a polyline's segments (not to its vertices: the truth is sampled every
+    0.25 m, and a point between two samples is on the wire, not 0.12 m off it)."""
+
+    def __init__(self, points: np.ndarray) -> None:
+        self.p = np.asarray(points, float)
+        self.tree = cKDTree(self.p)
+
+    def distance(self, pts: np.ndarray) -> np.ndarray:
+        pts = np.asarray(pts, float).reshape(-1, 3)
+        _, j = self.tree.query(pts)
+        best = np.full(len(pts), np.inf)
+        for a, b in ((j - 1, j), (j, j + 1)):  # the two segments at the nearest vertex
+            ok = (a >= 0) & (b < len(self.p))
+            a, b = np.clip(a, 0, len(self.p) - 1), np.clip(b, 0, len(self.p) - 1)
+            seg = self.p[b] - self.p[a]
+            t = np.einsum("ij,ij->i", pts - self.p[a], seg) / np.maximum(
+                np.einsum("ij,ij->i", seg, seg), 1e-12)
+            foot = self.p[a] + np.clip(t, 0.0, 1.0)[:, None] * seg
+            d = np.linalg.norm(pts - foot, axis=1)
+            best = np.where(ok, np.minimum(best, d), best)
+        return best
+
+
 def _georeference_error(rec: dict, truth: dict):
     """The rigid motion that takes the reconstructed cameras onto the true ones (mean
     rotation, then centroids): what is left after it is the relative error."""
@@ -109,21 +133,21 @@ def score(rec: dict, truth: dict) -> Score:
         visible = tp[seen >= 2]
         if len(visible) < 2:
             continue
-        true_tree = cKDTree(np.asarray(tw["points_enu_m"]))
+        true_line = _Polyline(tw["points_enu_m"])
         best, best_med = None, np.inf
         for i, p in enumerate(rec_pts):
-            med = float(np.median(true_tree.query(p)[0]))
+            med = float(np.median(true_line.distance(p)))
             if med < best_med and i not in used:  # one reconstructed wire per true wire
                 best, best_med = i, med
         if best is None or best_med > match_m:
             out.append(WireScore(tw["id"], None))
             continue
         used.add(best)
-        d = true_tree.query(rec_pts[best])[0]
+        d = true_line.distance(rec_pts[best])
         comp = float(np.mean(trees[best].query(visible)[0] < 0.5))
         ws = WireScore(tw["id"], best, float(np.median(d)), float(np.percentile(d, 95)), comp)
         if to_true is not None:
-            ws.median_rel_m = float(np.median(true_tree.query(to_true(rec_pts[best]))[0]))
+            ws.median_rel_m = float(np.median(true_line.distance(to_true(rec_pts[best]))))
         rc = rec["wires"][best]["catenary"]
         if rc:
             p1, p2 = np.asarray(rc["span_start_enu_m"]), np.asarray(rc["span_end_enu_m"])
