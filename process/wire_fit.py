@@ -107,8 +107,10 @@ def fit_wire(p: Problem, state: State, ti: int, start: Catenary | None = None,
     lo, hi = (float(np.min(ks)), float(np.max(ks))) if len(ks) else (0.0, 0.0)
     n = max(2, int(np.ceil((hi - lo) / spacing_m)) + 1)
     grid = np.linspace(lo, hi, n)
-    # each point: the median of the photos' points around it, the catenary where none
-    bins = np.clip(np.searchsorted(grid, ks), 0, n - 1)
+    # each point: the median of the photos' points within half a spacing of it (centred,
+    # or a sloping wire comes out shifted by half a bin), the catenary where none
+    step = (hi - lo) / (n - 1) if hi > lo else 1.0
+    bins = np.clip(np.rint((ks - lo) / step), 0, n - 1).astype(int)
     zg = cat.z(grid) if cat is not None else np.interp(grid, np.sort(ks), kz[np.argsort(ks)])
     order = np.argsort(bins)
     for b, grp in _groups(bins[order], order):
