@@ -14,6 +14,21 @@ the ratio of the sigmas):
   own mean reprojection error);
 - every camera against its pose prior from the log (the prior's sigmas).
 
+Robustness is set per kind of residual: the priors are Gaussian (no loss);
+SfM points get a soft L1 beyond 3 sigmas; the wire points are solved twice on
+the fixed cameras, first under a soft L1 of 3 px (a rough start copes with
+it), then under a Cauchy loss whose scale is the spread the first pass left
+(at least ``sigma_wire_px``). The second pass matters: 2-5 % of a segmented
+curve lies 2-5 px off the wire (where it crosses a pole or a tree), and a
+soft L1 still lets those points pull; with the depth of a wire that runs
+parallel to the flight path this weakly determined, they had turned the planes
+by 0.12 deg (0.1 m at the span's ends) even with the true cameras.
+
+The planes stage has a handful of unknowns and is solved with an exact
+trust-region step: the wire's depth, its azimuth and its catenary are strongly
+coupled, and the iterative (lsmr) step crept towards the minimum in hundreds
+of evaluations and stopped short of it.
+
 The wire residual is the paper's consistency requirement with the catenary as
 the common curve, so a solution that fits it makes the photos' projections
 coincide: eps_W is computed afterwards by :mod:`process.problem` for both
@@ -23,7 +38,7 @@ solvers alike.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -41,10 +56,26 @@ GAUGE_RAD = 1e-5  # sigma of the mean rotation increment of the cameras
 class FastConfig:
     sigma_wire_px: float = 1.0
     sigma_point_px: float | None = None  # None: the SfM's mean reprojection error
-    loss: str = "soft_l1"
-    f_scale: float = 3.0  # residuals beyond 3 sigma count less and less
+    start_scale_px: float = 3.0  # soft L1 scale of the wire residuals in the first pass
+    point_scale: float = 3.0  # soft L1 scale of the point residuals (in their sigmas)
     max_nfev: int = 60
     refine_cameras: bool = True
+
+
+def _robust(r: np.ndarray, scale: float, kind: str) -> np.ndarray:
+    """Residuals rescaled so that their squares are the robust loss ``rho`` (what
+    scipy's ``loss`` does, but per kind of residual): ``r * sqrt(rho(z) / z)``."""
+    z = (np.clip(r, -1e9, 1e9) / scale) ** 2  # a ray almost parallel to its plane
+    rho = 2.0 * (np.sqrt(1.0 + z) - 1.0) if kind == "soft_l1" else np.log1p(z)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = np.where(z > 1e-12, np.sqrt(rho / z), 1.0)
+    return r * f
+
+
+def _spread_px(r: np.ndarray, floor: float) -> float:
+    """The robust spread (1.4826 MAD) of residuals, at least ``floor``."""
+    r = r[np.isfinite(r) & (r != 0.0)]
+    return max(floor, 1.4826 * float(np.median(np.abs(r)))) if len(r) else floor
 
 
 @dataclass
@@ -56,6 +87,8 @@ class Solution:
     optimizer: str
     lambda_: float | None
     message: str = ""
+    # per wire sample, across its catenary (px), before any loss
+    wire_residuals_px: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 def initial_catenary(p: Problem, state: State, track_index: int) -> Catenary:
@@ -95,17 +128,20 @@ def solve_fast(p: Problem, cfg: FastConfig = FastConfig(), eps_s: float | None =
     """Planes and catenaries on the fixed cameras first (well posed, fast), then
     everything together from there."""
     start = time.monotonic()
-    first = _solve(p, replace(cfg, refine_cameras=False), eps_s, None)
-    if not cfg.refine_cameras:
-        return first
-    second = _solve(p, cfg, eps_s, first)
-    second.evaluations += first.evaluations
-    second.seconds = time.monotonic() - start
-    return second
+    planes = replace(cfg, refine_cameras=False)
+    first = _solve(p, planes, eps_s, None, ("soft_l1", cfg.start_scale_px))
+    scale = _spread_px(first.wire_residuals_px, cfg.sigma_wire_px)
+    steps = [first, _solve(p, planes, eps_s, first, ("cauchy", scale))]
+    if cfg.refine_cameras:
+        steps.append(_solve(p, cfg, eps_s, steps[-1], ("cauchy", scale)))
+    last = steps[-1]
+    last.evaluations = sum(s.evaluations for s in steps)
+    last.seconds = time.monotonic() - start
+    return last
 
 
-def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | None
-           ) -> Solution:
+def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | None,
+           wire_loss: tuple[str, float]) -> Solution:
     start = time.monotonic()
     lay = _Layout(p, cfg.refine_cameras)
     state0 = apply_increments(p, np.zeros((p.n_cams, 3)), np.zeros((p.n_cams, 3)), p.phi0,
@@ -121,8 +157,9 @@ def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | No
     idx = p.cam_index
     use_points = p.points is not None and p.points.n_points > 0 and cfg.refine_cameras
 
-    def residuals(x: np.ndarray) -> np.ndarray:
-        state, cats = lay.unpack(p, x)
+    kind, scale = wire_loss
+
+    def wire_residuals(state: State, cats: list[Catenary]) -> np.ndarray:
         out = []
         for ti, track in enumerate(p.tracks):
             cat = cats[ti]
@@ -131,9 +168,15 @@ def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | No
                 u = np.clip((sz[:, 0] - cat.s0_m) / cat.a_m, -50, 50)
                 dz = sz[:, 1] - cat.z(sz[:, 0])
                 r = dz / np.cosh(u) * (p.camera.focal_px / max(delta, 1e-6))
-                out.append(np.where(valid, r, 0.0) / cfg.sigma_wire_px)
+                out.append(np.where(valid, r, 0.0))
+        return np.concatenate(out)
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        state, cats = lay.unpack(p, x)
+        out = [_robust(wire_residuals(state, cats), scale, kind) / cfg.sigma_wire_px]
         if use_points:
-            out.append(reprojection_px(p, state, retriangulate(p, state)).ravel() / sigma_p)
+            r = reprojection_px(p, state, retriangulate(p, state)).ravel() / sigma_p
+            out.append(_robust(r, cfg.point_scale, "soft_l1"))
         if lay.C:
             for i in range(p.n_cams):
                 prior = p.priors[i] if i < len(p.priors) else None
@@ -149,15 +192,20 @@ def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | No
             out.append(np.mean(x[:6 * lay.C].reshape(-1, 6)[:, :3], axis=0) / GAUGE_RAD)
         return np.concatenate(out)
 
-    sparsity = _sparsity(p, lay, use_points)
-    res = least_squares(residuals, x0, jac_sparsity=sparsity, method="trf", loss=cfg.loss,
-                        f_scale=cfg.f_scale, x_scale="jac", tr_solver="lsmr",
-                        max_nfev=cfg.max_nfev)
+    if lay.C:  # cameras: large and sparse
+        sparsity = _sparsity(p, lay, use_points)
+        res = least_squares(residuals, x0, jac_sparsity=sparsity, method="trf",
+                            x_scale="jac", tr_solver="lsmr", max_nfev=cfg.max_nfev)
+        evaluations = int(res.nfev + res.njev * _groups(sparsity))
+    else:  # planes and catenaries only: small, strongly coupled
+        res = least_squares(residuals, x0, method="trf", x_scale="jac", tr_solver="exact",
+                            max_nfev=cfg.max_nfev)
+        evaluations = int(res.nfev + res.njev * lay.n)
     state, cats = lay.unpack(p, res.x)
     lam = (cfg.sigma_wire_px / sigma_p) ** 2 if use_points else None
-    return Solution(state, cats, int(res.nfev + res.njev * _groups(sparsity)),
-                    time.monotonic() - start, "scipy least_squares (trf, sparse)", lam,
-                    str(res.message))
+    return Solution(state, cats, evaluations, time.monotonic() - start,
+                    "scipy least_squares (trf)", lam, str(res.message),
+                    wire_residuals(state, cats))
 
 
 def _sparsity(p: Problem, lay: _Layout, use_points: bool) -> lil_matrix:
