@@ -38,6 +38,10 @@ class AssociationConfig:
     agree_px: float = 6.0  # two curves of one wire agree within this at 2400 px (+ pose doubt)
     ambiguity_ratio: float = 1.5
     min_overlap: float = 0.15  # of the shorter curve, along the wire
+    # a curve is cut where its points jump further than this (at 2400 px width): the
+    # segmentation bridges gaps, and on handheld-6wire it bridged from one wire through
+    # clutter onto the next (gaps of 130-230 px at 6000 px); each piece is associated alone
+    split_gap_px: float = 40.0
 
 
 @dataclass
@@ -62,19 +66,29 @@ class Association:
 def sample_curves(segs: dict[int, Wires2D], camera: CameraModel, cfg: AssociationConfig
                   ) -> list[Curve]:
     step = cfg.sample_px * camera.width / 2400.0
+    gap = cfg.split_gap_px * camera.width / 2400.0
     curves = []
     for seq, wires in sorted(segs.items()):
         for w in wires.wires:
-            pts = np.asarray(w.points_px, float)
-            if len(pts) < 2:
-                continue
-            arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-            n = int(np.clip(arc[-1] / step, 2, cfg.max_points))
-            at = np.linspace(0.0, arc[-1], n)
-            px = np.column_stack([np.interp(at, arc, pts[:, 0]), np.interp(at, arc, pts[:, 1])])
-            xy = camera.undistort_pixels(px)
-            curves.append(Curve(seq, w.id, px, np.column_stack([xy, np.ones(len(xy))])))
+            for pts in _pieces(np.asarray(w.points_px, float), gap):
+                curves.append(_sampled(seq, w.id, pts, step, camera, cfg.max_points))
     return curves
+
+
+def _pieces(pts: np.ndarray, gap: float) -> list[np.ndarray]:
+    """The runs of a curve between jumps longer than ``gap`` (runs of one point dropped)."""
+    cuts = np.flatnonzero(np.linalg.norm(np.diff(pts, axis=0), axis=1) > gap) + 1
+    return [p for p in np.split(pts, cuts) if len(p) >= 2]
+
+
+def _sampled(seq: int, wire_id: int, pts: np.ndarray, step: float, camera: CameraModel,
+             max_points: int) -> Curve:
+    """Points every ``step`` px along the curve, and their rays."""
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+    at = np.linspace(0.0, arc[-1], int(np.clip(arc[-1] / step, 2, max_points)))
+    px = np.column_stack([np.interp(at, arc, pts[:, 0]), np.interp(at, arc, pts[:, 1])])
+    xy = camera.undistort_pixels(px)
+    return Curve(seq, wire_id, px, np.column_stack([xy, np.ones(len(xy))]))
 
 
 def initial_normal(poses: list[Pose]) -> float:

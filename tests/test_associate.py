@@ -13,7 +13,7 @@ from process.wires2d import Wire2D, Wires2D, normals_of
 from sim.world_flight import camera_model
 
 
-def _photos(name: str, noise_px: float, seed: int = 0):
+def photos(name: str, noise_px: float, seed: int = 0):
     scene, world, traj, _ = scene_trajectory(name)
     cam = camera_model(scene)
     rng = np.random.default_rng(seed)
@@ -35,8 +35,8 @@ def _photos(name: str, noise_px: float, seed: int = 0):
 
 
 @pytest.mark.parametrize("name", ["drone-3wire", "handheld-6wire"])
-def test_every_wire_is_one_group_across_photos(name: str) -> None:
-    cam, poses, segs, truth_of, world = _photos(name, noise_px=0.3)
+def test_every_wire_is_one_group_acrossphotos(name: str) -> None:
+    cam, poses, segs, truth_of, world = photos(name, noise_px=0.3)
     curves = sample_curves(segs, cam, AssociationConfig())
     a = associate(curves, poses, cam, None, AssociationConfig())
     labels = [{truth_of[(c.seq, c.wire2d_id)] for c in g} for g in a.groups]
@@ -55,7 +55,7 @@ def test_every_wire_is_one_group_across_photos(name: str) -> None:
 
 
 def test_a_curve_seen_once_is_left_out_and_said() -> None:
-    cam, poses, segs, truth_of, world = _photos("drone-3wire", noise_px=0.3)
+    cam, poses, segs, truth_of, world = photos("drone-3wire", noise_px=0.3)
     stray = np.column_stack([np.linspace(100, 2200, 300), np.linspace(300, 420, 300)])
     segs[4].wires.append(Wire2D(99, stray, normals_of(stray), 0.3, 2.0))
     a = associate(sample_curves(segs, cam, AssociationConfig()), poses, cam, None)
@@ -69,3 +69,15 @@ def test_planes_from_offsets() -> None:
     assert labels == [0, 1, 0, 1, 0, 1]
     assert centres == pytest.approx([-4.0167, 4.0167], abs=1e-3)
     assert plane_assignment([1.0, 2.0], None) == ([0, 1], [1.0, 2.0])
+
+
+def test_a_curve_bridged_onto_another_wire_is_cut() -> None:
+    cam, poses, segs, truth_of, world = photos("drone-3wire", noise_px=0.3)
+    a, b = segs[5].wires[0].points_px, segs[5].wires[1].points_px
+    # the segmentation's merging ran from the end of one wire across 200+ px to another
+    left, right = a[a[:, 0] < 1000], b[b[:, 0] > 1300]
+    bridged = np.vstack([left, right])
+    segs[5].wires = [Wire2D(0, bridged, normals_of(bridged), 0.4, 2.0)]
+    curves = [c for c in sample_curves(segs, cam, AssociationConfig()) if c.seq == 5]
+    assert len(curves) == 2 and {c.wire2d_id for c in curves} == {0}
+    assert curves[0].px[:, 0].max() < 1000 < 1300 < curves[1].px[:, 0].min()
