@@ -49,6 +49,11 @@ class Track:
     plane: int
     group: int = 0  # its index in the association
 
+    @property
+    def photos(self) -> int:
+        """How many photos show it (a photo may show it in several pieces)."""
+        return len({c.seq for c in self.curves})
+
 
 @dataclass
 class PointObs:

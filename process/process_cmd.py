@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--planes", type=int, default=None, metavar="K",
                    help="put the wires on K parallel planes (the paper's Fig. 5); "
                    "default: one plane per wire")
-    p.add_argument("--refine-cameras", choices=("auto", "yes", "no"), default="auto",
+    p.add_argument("--refine-cameras", choices=("auto", "yes", "no"), default="yes",
                    help="auto: only when the SfM reprojection error is above 2 px")
     p.add_argument("--lambda", dest="lam", type=float, default=10.0,
                    help="the paper solver's lambda (default 10)")

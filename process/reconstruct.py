@@ -23,7 +23,7 @@ from .camera_model import CameraModel, Pose
 from .fast_solver import FastConfig, Solution, solve_fast
 from .paper_solver import PaperConfig, solve_paper
 from .prior_points import triangulate_from_priors
-from .problem import Problem, eps_p, eps_w, initial_state
+from .problem import Problem, Track, eps_p, eps_w, initial_state
 from .segment import SegmentConfig, segment
 from .segment_ridge import RidgeConfig
 from .sfm import SfmConfig, SfmError, image_name, run_sfm
@@ -42,11 +42,18 @@ SOLVERS = ("fast", "paper")
 class ProcessConfig:
     solver: str = "fast"  # "fast" (default) or "paper" (NEWUOA, Section IV as stated)
     planes: int | None = None  # None: one plane per wire; k: k planes (the paper's Fig. 5)
-    refine_cameras: str = "auto"  # "auto": only where SfM is poor (eps_S > 2 px); "yes"; "no"
+    # "yes": cameras refined with the wires (drone-3wire: 0.09-0.10 -> 0.07-0.08 m); "no";
+    # "auto": only where SfM is poor (eps_S > 2 px) or failed
+    refine_cameras: str = "yes"
     max_points: int = 1500  # SfM points taking part in eps_P
     min_wire_height_m: float = 3.0  # curves lower over the ground are fences, kerbs, rails
     max_azimuth_spread_deg: float = 2.0  # a track this far off the others' direction: no wire
     max_wire_residual_px: float = 5.0  # a track no catenary fits better than this: no wire
+    # two curves agree on *some* plane whatever they show: a wire needs a third photo to
+    # be checked (fewer only when the flight has fewer photos with wires)
+    min_photos_per_wire: int = 3
+    stray_curve_px: float = 3.0  # a curve of a track this far off the fit (and 3x the
+    # others' median) is not that wire
     # weaker curves than `wirescan segment` reports: what is not a wire is sorted out in 3D
     segmentation: SegmentConfig = field(default_factory=lambda: SegmentConfig(
         ridge=RidgeConfig(min_confidence=0.05)))
@@ -174,6 +181,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     _drop_ground_structures(problem, assoc, points_enu, cfg, warnings)
     if eps_sfm is not None:  # on the priors alone every track is off by their doubt
         _drop_non_parallel(problem, assoc, cfg, warnings)
+    _drop_unchecked(problem, assoc, len({c.seq for c in curves}), cfg, warnings)
     warnings += assoc.ambiguity_warnings({t.group for t in problem.tracks})
     if not problem.tracks:
         raise ProcessError(f"{log_path}: no wire was seen in two photos; the photos do not "
@@ -202,7 +210,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     for ti in range(len(problem.tracks)):
         wr = fit_wire(problem, sol.state, ti, sol.catenaries[ti])
         if len(wr.points_enu) < 2:
-            warnings.append(f"a wire seen in {len(problem.tracks[ti].curves)} photos could not "
+            warnings.append(f"a wire seen in {problem.tracks[ti].photos} photos could not "
                             f"be placed on its plane; left out")
             continue
         if wr.catenary is None:
@@ -235,6 +243,22 @@ def _keep_tracks(problem: Problem, keep: list, assoc: Association, n_planes: int
     problem.tracks = keep
 
 
+def _drop_unchecked(problem: Problem, assoc: Association, photos_with_curves: int,
+                    cfg: ProcessConfig, warnings: list[str]) -> None:
+    """Tracks seen in fewer photos than ``min_photos_per_wire``: two curves of anything
+    meet on some plane, so such a track has passed no test (measured on drone-3wire: two
+    curves of 2 of 11 photos agreed 12 m in front of the line, 4 m above it)."""
+    need = min(cfg.min_photos_per_wire, photos_with_curves)
+    keep = [t for t in problem.tracks if t.photos >= need]
+    for t in problem.tracks:
+        if t not in keep:
+            warnings.append(f"a curve group seen in only {t.photos} "
+                            f"photos cannot be checked (a wire needs {need}); not taken as "
+                            f"a wire")
+    if len(keep) < len(problem.tracks):
+        _keep_tracks(problem, keep, assoc, cfg.planes)
+
+
 def _drop_non_parallel(problem: Problem, assoc: Association, cfg: ProcessConfig,
                        warnings: list[str]) -> None:
     """Each track fitted alone (its own plane azimuth, cameras fixed): the wires of a line
@@ -245,9 +269,13 @@ def _drop_non_parallel(problem: Problem, assoc: Association, cfg: ProcessConfig,
         return
     fits = []
     for t in problem.tracks:
-        single = replace(problem, tracks=[replace(t, plane=0)], n_planes=1,
-                         offsets0=np.asarray(problem.offsets0)[[t.plane]], points=None)
-        sol = solve_fast(single, replace(cfg.fast, refine_cameras=False))
+        single, sol = _fit_alone(problem, t, cfg)
+        bad = _stray_curves(t, sol, cfg)
+        if bad:
+            t.curves = [c for i, c in enumerate(t.curves) if i not in bad]
+            warnings.append(f"{len(bad)} curve(s) taken for one wire lie off it (clutter "
+                            f"next to the wire?); left out of it")
+            single, sol = _fit_alone(problem, t, cfg)
         wr = fit_wire(single, sol.state, 0, sol.catenaries[0])
         fits.append((sol.state.phi, wr.residual_px))
     phis = np.array([f[0] for f in fits])
@@ -256,14 +284,36 @@ def _drop_non_parallel(problem: Problem, assoc: Association, cfg: ProcessConfig,
     for t, (phi, res_px) in zip(problem.tracks, fits):
         off = abs(np.degrees(np.angle(np.exp(1j * (phi - med)))))
         if off > cfg.max_azimuth_spread_deg:
-            warnings.append(f"a curve group seen in {len(t.curves)} photos runs {off:.1f} deg "
+            warnings.append(f"a curve group seen in {t.photos} photos runs {off:.1f} deg "
                             f"off the other wires' direction; not taken as a wire")
         elif not res_px <= cfg.max_wire_residual_px:  # NaN: no catenary at all
-            warnings.append(f"a curve group seen in {len(t.curves)} photos fits no catenary "
+            warnings.append(f"a curve group seen in {t.photos} photos fits no catenary "
                             f"({res_px:.1f} px rms); not taken as a wire")
         else:
             keep.append(t)
     _keep_tracks(problem, keep, assoc, cfg.planes)
+
+
+def _fit_alone(problem: Problem, track: Track, cfg: ProcessConfig
+               ) -> tuple[Problem, Solution]:
+    """One track on its own plane and azimuth, the cameras fixed."""
+    single = replace(problem, tracks=[replace(track, plane=0)], n_planes=1,
+                     offsets0=np.asarray(problem.offsets0)[[track.plane]], points=None)
+    return single, solve_fast(single, replace(cfg.fast, refine_cameras=False))
+
+
+def _stray_curves(track: Track, sol: Solution, cfg: ProcessConfig) -> set[int]:
+    """Curves of a track whose median residual is far above the others' (and above
+    ``stray_curve_px``): clutter next to a wire that the association took for it. On
+    handheld-6wire four such pieces (8-24 px) had turned a wire 6 deg off the others
+    (its own curves: 0.4-2.7 px)."""
+    r = np.abs(sol.wire_residuals_px)
+    ends = np.cumsum([len(c.rays) for c in track.curves])
+    med = np.array([np.median(part) for part in np.split(r, ends[:-1])])
+    limit = max(cfg.stray_curve_px, 3.0 * float(np.median(med)))
+    bad = {i for i, m in enumerate(med) if m > limit}
+    left = {c.seq for i, c in enumerate(track.curves) if i not in bad}
+    return bad if len(med) > 2 and len(left) >= 2 else set()
 
 
 def _drop_ground_structures(problem: Problem, assoc: Association, points_enu, cfg, warnings
@@ -277,12 +327,12 @@ def _drop_ground_structures(problem: Problem, assoc: Association, points_enu, cf
     for ti, track in enumerate(problem.tracks):
         wr = fit_wire(problem, state, ti)
         if len(wr.points_enu) < 2:
-            warnings.append(f"a curve group seen in {len(track.curves)} photos does not meet "
+            warnings.append(f"a curve group seen in {track.photos} photos does not meet "
                             f"its plane; not taken as a wire")
             continue
         h = height_above_ground(wr.points_enu, points_enu)
         if h is not None and h < cfg.min_wire_height_m:
-            warnings.append(f"a curve seen in {len(track.curves)} photos runs {h:.1f} m over "
+            warnings.append(f"a curve seen in {track.photos} photos runs {h:.1f} m over "
                             f"the ground (a fence, kerb or road edge?); not taken as a wire")
             continue
         keep.append(track)
