@@ -45,7 +45,11 @@ class ProcessConfig:
     # "yes": cameras refined with the wires (drone-3wire: 0.09-0.10 -> 0.07-0.08 m); "no";
     # "auto": only where SfM is poor (eps_S > 2 px) or failed
     refine_cameras: str = "yes"
-    max_points: int = 1500  # SfM points taking part in eps_P
+    # SfM points taking part in eps_P: all of them on a survey of a few dozen photos. They
+    # hold the cameras' relative poses while the wires refine them; a random 1500 of
+    # drone-3wire's 13-19 k let the refinement wander (0.07-0.17 m from run to run, all:
+    # 0.07-0.09 m). Costs 30 ms per eps_P evaluation at 19 k points.
+    max_points: int = 50_000
     min_wire_height_m: float = 3.0  # curves lower over the ground are fences, kerbs, rails
     max_azimuth_spread_deg: float = 2.0  # a track this far off the others' direction: no wire
     max_wire_residual_px: float = 5.0  # a track no catenary fits better than this: no wire
@@ -270,12 +274,17 @@ def _drop_non_parallel(problem: Problem, assoc: Association, cfg: ProcessConfig,
     fits = []
     for t in problem.tracks:
         single, sol = _fit_alone(problem, t, cfg)
-        bad = _stray_curves(t, sol, cfg)
-        if bad:
+        stray = 0
+        for _ in range(3):  # the worst first: the fit that judges the others improves
+            bad = _stray_curves(t, sol, cfg)
+            if not bad:
+                break
             t.curves = [c for i, c in enumerate(t.curves) if i not in bad]
-            warnings.append(f"{len(bad)} curve(s) taken for one wire lie off it (clutter "
-                            f"next to the wire?); left out of it")
+            stray += len(bad)
             single, sol = _fit_alone(problem, t, cfg)
+        if stray:
+            warnings.append(f"{stray} curve(s) taken for one wire lie off it (clutter next "
+                            f"to the wire?); left out of it")
         wr = fit_wire(single, sol.state, 0, sol.catenaries[0])
         fits.append((sol.state.phi, wr.residual_px))
     phis = np.array([f[0] for f in fits])
