@@ -38,8 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--max-evaluations", type=int, default=20000,
                    help="the paper solver's evaluation budget")
     p.add_argument("--segmentation", choices=METHODS, default="default")
-    p.add_argument("--sift-max-size", type=int, default=2000,
-                   help="longest image side for SIFT extraction (px)")
+    p.add_argument("--sift-max-size", type=int, default=SfmConfig().max_image_size,
+                   help="longest image side for SIFT extraction (px, default %(default)s)")
     p.set_defaults(func=run)
 
 
