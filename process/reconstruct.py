@@ -184,7 +184,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     problem = build_problem(camera, poses, assoc, records, points, cfg.planes)
     _drop_ground_structures(problem, assoc, points_enu, cfg, warnings)
     if eps_sfm is not None:  # on the priors alone every track is off by their doubt
-        _drop_non_parallel(problem, assoc, cfg, warnings)
+        _drop_non_parallel(problem, assoc, points_enu, cfg, warnings)
     _drop_unchecked(problem, assoc, len({c.seq for c in curves}), cfg, warnings)
     warnings += assoc.ambiguity_warnings({t.group for t in problem.tracks})
     if not problem.tracks:
@@ -263,12 +263,13 @@ def _drop_unchecked(problem: Problem, assoc: Association, photos_with_curves: in
         _keep_tracks(problem, keep, assoc, cfg.planes)
 
 
-def _drop_non_parallel(problem: Problem, assoc: Association, cfg: ProcessConfig,
+def _drop_non_parallel(problem: Problem, assoc: Association, points_enu, cfg: ProcessConfig,
                        warnings: list[str]) -> None:
     """Each track fitted alone (its own plane azimuth, cameras fixed): the wires of a line
     run parallel, so a track far off the others' median azimuth, or that no catenary fits,
     is a mix of curves of different wires (or another line) and would drag the common
-    plane normal: it is left out."""
+    plane normal: it is left out. So is one that its own fit puts on the ground (road
+    edges on drone-noisy started 10 m up on the association's plane and fitted at 0 m)."""
     if len(problem.tracks) < 2:
         return
     fits = []
@@ -286,13 +287,16 @@ def _drop_non_parallel(problem: Problem, assoc: Association, cfg: ProcessConfig,
             warnings.append(f"{stray} curve(s) taken for one wire lie off it (clutter next "
                             f"to the wire?); left out of it")
         wr = fit_wire(single, sol.state, 0, sol.catenaries[0])
-        fits.append((sol.state.phi, wr.residual_px))
+        fits.append((sol.state.phi, wr.residual_px, height_above_ground(wr.points_enu,
+                                                                        points_enu)))
     phis = np.array([f[0] for f in fits])
     med = float(np.median(phis))
     keep = []
-    for t, (phi, res_px) in zip(problem.tracks, fits):
+    for t, (phi, res_px, h) in zip(problem.tracks, fits):
         off = abs(np.degrees(np.angle(np.exp(1j * (phi - med)))))
-        if off > cfg.max_azimuth_spread_deg:
+        if h is not None and h < cfg.min_wire_height_m:
+            warnings.append(_low_curve(t, h))
+        elif off > cfg.max_azimuth_spread_deg:
             warnings.append(f"a curve group seen in {t.photos} photos runs {off:.1f} deg "
                             f"off the other wires' direction; not taken as a wire")
         elif not res_px <= cfg.max_wire_residual_px:  # NaN: no catenary at all
@@ -341,8 +345,12 @@ def _drop_ground_structures(problem: Problem, assoc: Association, points_enu, cf
             continue
         h = height_above_ground(wr.points_enu, points_enu)
         if h is not None and h < cfg.min_wire_height_m:
-            warnings.append(f"a curve seen in {track.photos} photos runs {h:.1f} m over "
-                            f"the ground (a fence, kerb or road edge?); not taken as a wire")
+            warnings.append(_low_curve(track, h))
             continue
         keep.append(track)
     _keep_tracks(problem, keep, assoc, cfg.planes)
+
+
+def _low_curve(track: Track, h: float) -> str:
+    return (f"a curve seen in {track.photos} photos runs {h:.1f} m over the ground (a fence, "
+            f"kerb or road edge?); not taken as a wire")

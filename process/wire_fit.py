@@ -134,8 +134,10 @@ def _groups(sorted_keys: np.ndarray, order: np.ndarray):
 
 
 def height_above_ground(points_enu: np.ndarray, ground_enu: np.ndarray | None,
-                        radius_m: float = 15.0) -> float | None:
-    """Median height of a wire over the low SfM points near it (None: no points near)."""
+                        radius_m: float = 15.0, nearest: int = 20) -> float | None:
+    """Median height of a wire over the low SfM points near it; where none lie within
+    ``radius_m``, over the ``nearest`` ones however far (a curve group placed 100 m
+    beyond the photographed ground, 33 m under it, was kept for want of points near)."""
     if ground_enu is None or len(ground_enu) == 0 or len(points_enu) == 0:
         return None
     from scipy.spatial import cKDTree
@@ -145,6 +147,7 @@ def height_above_ground(points_enu: np.ndarray, ground_enu: np.ndarray | None,
     points_enu = points_enu[np.all(np.isfinite(points_enu), axis=1)]
     for pt in points_enu[:: max(1, len(points_enu) // 50)]:
         near = tree.query_ball_point(pt[:2], radius_m)
-        if len(near) >= 5:
-            heights.append(pt[2] - np.percentile(ground_enu[near, 2], 10))
+        if len(near) < 5:
+            near = tree.query(pt[:2], min(nearest, len(ground_enu)))[1]
+        heights.append(pt[2] - np.percentile(ground_enu[np.atleast_1d(near), 2], 10))
     return float(np.median(heights)) if heights else None
