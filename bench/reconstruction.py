@@ -16,6 +16,7 @@ import json
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,7 @@ from process.outputs import reconstruction_json
 from process.paper_solver import PaperConfig, solve_paper
 from process.problem import eps_p, eps_w
 from process.reconstruct import ProcessError, reconstruct
+from process.wire_fit import fit_wire
 from sim.scene import load_scene
 from sim.score import score
 from sim.world_flight import simulate_world_flight
@@ -80,10 +82,16 @@ def main() -> None:
             sol = solve_paper(p, PaperConfig(max_evaluations=args.paper_evals))
             fw, fp = rec.metrics["eps_W_final"], rec.metrics["eps_P_final_px"]
             pw, pp = eps_w(p, sol.state), eps_p(p, sol.state)
+            # the wires each solution places, against the truth (eps_W is not accuracy)
+            paper_rec = replace(rec, solution=sol, wires=[
+                fit_wire(p, sol.state, i) for i in range(len(p.tracks))])
+            ps = score(reconstruction_json(paper_rec), json.loads(truth_path.read_text()))
+            pm = med([w.median_m for w in ps.wires if w.rec_id is not None])
             solvers.append(
                 f"{name:18s} {rec.metrics['eps_W_initial']:9.2f} {rec.metrics['evaluations']:6d} "
-                f"{rec.solution.seconds:7.1f} {fw:9.2f} {fp:6.2f} | {sol.evaluations:6d} "
-                f"{sol.seconds:7.1f} {pw:9.2f} {pp:6.2f} | {pw / max(fw, 1e-9):6.2f}")
+                f"{rec.solution.seconds:7.1f} {fw:9.2f} {fp:6.2f} "
+                f"{_f(med([w.median_m for w in matched]))} | {sol.evaluations:6d} "
+                f"{sol.seconds:7.1f} {pw:9.2f} {pp:6.2f} {_f(pm)} | {pw / max(fw, 1e-9):6.2f}")
     print("\nAccuracy against truth (medians over the matched wires)")
     print(f"{'scene':18s} found extra med_m rel_m   p95_m  compl sag_m  depth  cam_m  "
           f"prior_m cam_deg prior_deg")
@@ -93,8 +101,9 @@ def main() -> None:
           f"{'optim':>7s} {'total':>7s}")
     print("\n".join(speed))
     print("\nSolvers on the same problem: default (fast) | paper (NEWUOA) | eps_W ratio")
-    print(f"{'scene':18s} {'eps_W_0':>9s} {'evals':>6s} {'s':>7s} {'eps_W':>9s} {'eps_P':>6s} | "
-          f"{'evals':>6s} {'s':>7s} {'eps_W':>9s} {'eps_P':>6s} | paper/fast")
+    print(f"{'scene':18s} {'eps_W_0':>9s} {'evals':>6s} {'s':>7s} {'eps_W':>9s} {'eps_P':>6s} "
+          f"{'med_m':>5s} | {'evals':>6s} {'s':>7s} {'eps_W':>9s} {'eps_P':>6s} {'med_m':>5s} | "
+          f"paper/fast")
     print("\n".join(solvers))
 
 

@@ -72,7 +72,7 @@ def test_planes_from_offsets() -> None:
 
 
 def test_a_curve_bridged_onto_another_wire_is_cut() -> None:
-    cam, poses, segs, truth_of, world = photos("drone-3wire", noise_px=0.3)
+    cam, _, segs, _, _ = photos("drone-3wire", noise_px=0.3)
     a, b = segs[5].wires[0].points_px, segs[5].wires[1].points_px
     # the segmentation's merging ran from the end of one wire across 200+ px to another
     left, right = a[a[:, 0] < 1000], b[b[:, 0] > 1300]
@@ -80,4 +80,5 @@ def test_a_curve_bridged_onto_another_wire_is_cut() -> None:
     segs[5].wires = [Wire2D(0, bridged, normals_of(bridged), 0.4, 2.0)]
     curves = [c for c in sample_curves(segs, cam, AssociationConfig()) if c.seq == 5]
     assert len(curves) == 2 and {c.wire2d_id for c in curves} == {0}
-    assert curves[0].px[:, 0].max() < 1000 < 1300 < curves[1].px[:, 0].min()
+    assert curves[0].px[:, 0].max() < 1000
+    assert curves[1].px[:, 0].min() > 1300

@@ -37,13 +37,13 @@ def test_drone_every_wire_found_with_its_sag(drone) -> None:
     rec, data, truth, _, _ = drone
     s = score(data, truth)
     assert s.found == len(truth["wires"]) == 3
-    # the two fence rails under the line must not come out as wires; one run in three left
-    # a short piece of one (seen in 2-3 photos) standing: noted on the issue
-    assert s.extra_wires <= 1
+    # the two fence rails under the line, and two curves of 2 photos that agree on a plane
+    # in front of the line, must not come out as wires
+    assert s.extra_wires == 0
     for w in s.wires:
-        # the issue asks for < 0.10 m; measured 0.12-0.14 m (see the issue notes): the
-        # depth of a nearly straight wire flown parallel to is weakly observable
-        assert w.median_m < 0.20, w
+        # measured 0.07-0.085 m (0.01 m with the true cameras: the rest is the SfM cameras,
+        # their common roll about the flight path included)
+        assert w.median_m < 0.10, w
         assert w.sag_err_m < 0.10, w
         assert w.completeness > 0.9, w
         assert w.depth_err_rel < 0.02, w
@@ -148,14 +148,13 @@ def test_sfm_failure_falls_back_to_the_priors(drone, tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_handheld_paper_setting_plane_depth(tmp_path: Path) -> None:
     """The paper's setting: 7 handheld 6000x4000 photos of 6 wires on two planes ~100 m
-    away, GNSS priors of 1 m. The issue asks for all 6 wires: the bench found 6/6, a run on
-    another rendering 5/6 (the far wire of the lowest pair is faint in most photos), so
-    this asserts 5; the plane depth error must stay under 2% (the paper had 10%)."""
+    away, GNSS priors of 1 m: all 6 wires, the plane depth error under 2% (the paper had
+    10%; measured 0.2-0.7%)."""
     log, truth = simulate_world_flight(load_scene("handheld-6wire"), tmp_path,
                                        progress=lambda t: None)
     rec = reconstruct(log, tmp_path / "work", progress=lambda t: None)
     s = score(reconstruction_json(rec), json.loads(truth.read_text()))
-    assert s.found >= 5 and s.extra_wires <= 1
+    assert s.found == 6 and s.extra_wires == 0
     for w in s.wires:
         if w.rec_id is not None:
             assert w.depth_err_rel < 0.02, w
