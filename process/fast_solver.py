@@ -129,11 +129,15 @@ def solve_fast(p: Problem, cfg: FastConfig = FastConfig(), eps_s: float | None =
     everything together from there."""
     start = time.monotonic()
     planes = replace(cfg, refine_cameras=False)
-    first = _solve(p, planes, eps_s, None, ("soft_l1", cfg.start_scale_px))
+    first_loss = ("soft_l1", cfg.start_scale_px)
+    first = _solve(p, planes, eps_s, None, first_loss)
     scale = _spread_px(first.wire_residuals_px, cfg.sigma_wire_px)
-    steps = [first, _solve(p, planes, eps_s, first, ("cauchy", scale))]
+    # a Cauchy loss only where the photos agree closely: a wider spread is the cameras'
+    # own error (pose priors alone), and there it kept a few photos and dropped the rest
+    loss = ("cauchy", scale) if scale <= cfg.start_scale_px else first_loss
+    steps = [first] if loss is first_loss else [first, _solve(p, planes, eps_s, first, loss)]
     if cfg.refine_cameras:
-        steps.append(_solve(p, cfg, eps_s, steps[-1], ("cauchy", scale)))
+        steps.append(_solve(p, cfg, eps_s, steps[-1], loss))
     last = steps[-1]
     last.evaluations = sum(s.evaluations for s in steps)
     last.seconds = time.monotonic() - start

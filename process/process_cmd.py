@@ -31,8 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--planes", type=int, default=None, metavar="K",
                    help="put the wires on K parallel planes (the paper's Fig. 5); "
                    "default: one plane per wire")
-    p.add_argument("--refine-cameras", choices=("auto", "yes", "no"), default="yes",
-                   help="auto: only when the SfM reprojection error is above 2 px")
+    p.add_argument("--refine-cameras", choices=("auto", "yes", "no"), default="auto",
+                   help="auto: where SfM gave the cameras, not on the pose priors alone")
     p.add_argument("--lambda", dest="lam", type=float, default=10.0,
                    help="the paper solver's lambda (default 10)")
     p.add_argument("--max-evaluations", type=int, default=20000,

@@ -42,9 +42,10 @@ SOLVERS = ("fast", "paper")
 class ProcessConfig:
     solver: str = "fast"  # "fast" (default) or "paper" (NEWUOA, Section IV as stated)
     planes: int | None = None  # None: one plane per wire; k: k planes (the paper's Fig. 5)
-    # "yes": cameras refined with the wires (drone-3wire: 0.09-0.10 -> 0.07-0.08 m); "no";
-    # "auto": only where SfM is poor (eps_S > 2 px) or failed
-    refine_cameras: str = "yes"
+    # "auto": the cameras are refined with the wires where SfM gave them (its points hold
+    # their relative poses; drone-3wire 0.09-0.10 -> 0.07-0.08 m), not on the pose priors
+    # alone (there the wires pulled drone-3wire's cameras 3.7 deg off); "yes"; "no"
+    refine_cameras: str = "auto"
     # SfM points taking part in eps_P: all of them on a survey of a few dozen photos. They
     # hold the cameras' relative poses while the wires refine them; a random 1500 of
     # drone-3wire's 13-19 k let the refinement wander (0.07-0.17 m from run to run, all:
@@ -197,8 +198,8 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     t = time.monotonic()
     state0 = initial_state(problem)
     e_w0, e_p0 = eps_w(problem, state0), eps_p(problem, state0)
-    refine = cfg.refine_cameras == "yes" or (cfg.refine_cameras == "auto" and (
-        e_p0 > 2.0 or eps_sfm is None))
+    refine = cfg.refine_cameras == "yes" or (cfg.refine_cameras == "auto"
+                                             and eps_sfm is not None)
     progress(f"optimisation ({cfg.solver}): eps_W {e_w0:.2f}, eps_P {e_p0:.2f} px")
     if cfg.solver == "paper":
         sol = solve_paper(problem, cfg.paper)

@@ -96,9 +96,9 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
             progress: Callable[[str], None] = lambda s: None) -> SfmResult:
     import pycolmap
 
-    # COLMAP logs every step (hundreds of lines); only its errors reach the terminal,
-    # unless debug logging is on (`wirescan --debug`)
-    pycolmap.logging.minloglevel = 0 if log.isEnabledFor(logging.DEBUG) else 2
+    # COLMAP logs every step (hundreds of lines) and its failures (which the run reports
+    # in its own words): none of it reaches the terminal unless `wirescan --debug`
+    pycolmap.logging.minloglevel = 0 if log.isEnabledFor(logging.DEBUG) else 3
     start = time.monotonic()
     if len(photos) < 2:
         raise SfmError("Structure from Motion needs at least two photos")
