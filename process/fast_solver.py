@@ -17,8 +17,9 @@ the ratio of the sigmas):
 Robustness is set per kind of residual: the priors are Gaussian (no loss);
 SfM points get a soft L1 beyond 3 sigmas; the wire points are solved twice on
 the fixed cameras, first under a soft L1 of 3 px (a rough start copes with
-it), then under a Cauchy loss whose scale is the spread the first pass left
-(at least ``sigma_wire_px``). The second pass matters: 2-5 % of a segmented
+it), then, where that pass leaves a spread of at most 3 px, under a Cauchy
+loss of that spread (at least ``sigma_wire_px``; a wider spread is the
+cameras' own error, as on pose priors alone). The second pass matters: 2-5 % of a segmented
 curve lies 2-5 px off the wire (where it crosses a pole or a tree), and a
 soft L1 still lets those points pull; with the depth of a wire that runs
 parallel to the flight path this weakly determined, they had turned the planes
