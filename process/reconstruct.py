@@ -43,7 +43,7 @@ class ProcessConfig:
     solver: str = "fast"  # "fast" (default) or "paper" (NEWUOA, Section IV as stated)
     planes: int | None = None  # None: one plane per wire; k: k planes (the paper's Fig. 5)
     # "auto": the cameras are refined with the wires where SfM gave them (its points hold
-    # their relative poses; drone-3wire 0.09-0.10 -> 0.07-0.08 m), not on the pose priors
+    # their relative poses; drone-3wire 0.088-0.108 -> 0.071-0.085 m), not on the priors
     # alone (there the wires pulled drone-3wire's cameras 3.7 deg off); "yes"; "no"
     refine_cameras: str = "auto"
     # SfM points taking part in eps_P: all of them on a survey of a few dozen photos. They

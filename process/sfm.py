@@ -36,7 +36,8 @@ class SfmError(WirescanError):
 @dataclass(frozen=True)
 class SfmConfig:
     # SIFT extraction size (px, longer side): COLMAP's default; drone-3wire's 2400 px
-    # photos at full size gave 0.07-0.08 m wires against 0.09-0.11 m at 2000 px
+    # photos at full size gave 0.066-0.081 m wires against 0.076-0.095 m at 2000 px
+    # (cameras refined on every SfM point, two SfM runs each)
     max_image_size: int = 3200
     max_num_features: int = 8192
     matching: str = "auto"  # "exhaustive", "sequential" or "auto" (exhaustive up to 40 photos)
