@@ -6,6 +6,12 @@ each part of wirescan registers its own, so this module never imports
 that adds a parser and sets ``func`` (taking the parsed args, returning an exit
 code) as its default.
 
+Entry points are loaded when used: ``wirescan capture ...`` loads only
+capture's, so the drone's base install (no scipy, no pycolmap) runs every
+command it has. A command whose part needs an extra that is not installed
+(``wirescan process`` on the companion computer) says in one line which extra
+to install; ``wirescan --help`` lists it as not installed.
+
 Errors the user caused (:class:`WirescanError`) become one line on stderr and
 a non-zero exit code; a traceback is printed only with ``--debug``.
 """
@@ -14,9 +20,10 @@ from __future__ import annotations
 
 import argparse
 import logging
+import re
 import sys
 from collections.abc import Sequence
-from importlib.metadata import entry_points
+from importlib.metadata import PackageNotFoundError, entry_points, requires
 
 from .errors import WirescanError
 
@@ -32,7 +39,51 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+class MissingExtraError(WirescanError):
+    """A command needs a package of an extra that this install does not have."""
+
+
+def extra_providing(module: str) -> str | None:
+    """Which of wirescan's extras lists the distribution that provides ``module``.
+
+    Read from the installed package's own metadata (pyproject's optional
+    dependencies), so the advice never drifts from what ``pip`` would install.
+    """
+    wanted = module.split(".")[0].lower().replace("-", "_")
+    try:
+        reqs = requires("wirescan") or []
+    except PackageNotFoundError:
+        return None
+    for req in reqs:
+        name = re.split(r"[\s;<>=!~\[(]", req, maxsplit=1)[0].lower().replace("-", "_")
+        extra = re.search(r"extra\s*==\s*[\"']([^\"']+)[\"']", req)
+        if extra and name == wanted:
+            return extra.group(1)
+    return None
+
+
+def missing_extra_message(command: str, exc: ModuleNotFoundError) -> str:
+    module = exc.name or str(exc)
+    extra = extra_providing(module)
+    if extra is None:
+        return f"'{command}' cannot run here: Python module {module!r} is not installed"
+    return (f"'{command}' needs the '{extra}' extra, which this install lacks (no module "
+            f"{module!r}): pip install 'wirescan[{extra}]'")
+
+
+def _requested_command(argv: Sequence[str]) -> str | None:
+    """The subcommand named on the command line (global options take no values)."""
+    for arg in argv:
+        if arg == "--":
+            return None
+        if not arg.startswith("-"):
+            return arg
+    return None
+
+
+def build_parser(argv: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser, with only the subcommand that ``argv`` names loaded (all of them
+    for ``--help`` or an unknown name)."""
     parser = _Parser(
         prog="wirescan",
         description="Measure overhead power lines in 3D from a handful of photos.",
@@ -40,13 +91,29 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help="full tracebacks and debug logs")
     parser.add_argument("-v", "--verbose", action="store_true", help="more log output")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for ep in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
-        ep.load()(sub)
+    eps = sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name)
+    wanted = _requested_command(sys.argv[1:] if argv is None else argv)
+    chosen = [ep for ep in eps if ep.name == wanted] or eps
+    for ep in chosen:
+        try:
+            register = ep.load()
+        except ModuleNotFoundError as exc:
+            if len(chosen) == 1:
+                raise MissingExtraError(missing_extra_message(ep.name, exc)) from exc
+            extra = extra_providing(exc.name or "")
+            hint = f"pip install 'wirescan[{extra}]'" if extra else f"needs {exc.name}"
+            sub.add_parser(ep.name, help=f"(not installed here: {hint})")
+            continue
+        register(sub)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    try:
+        parser = build_parser(argv)
+    except MissingExtraError as exc:
+        print(f"wirescan: error: {exc}", file=sys.stderr)
+        return exc.exit_code
     args = parser.parse_args(argv)
     level = logging.DEBUG if args.debug else logging.INFO if args.verbose else logging.WARNING
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
@@ -60,6 +127,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"wirescan: error: {exc}", file=sys.stderr)
         return exc.exit_code
+    except ModuleNotFoundError as exc:  # a part of the command needs an extra not installed
+        if args.debug:
+            raise
+        print(f"wirescan: error: {missing_extra_message(args.command, exc)}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("wirescan: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
