@@ -64,6 +64,22 @@ class UndecodableImageError(FlightLogError):
         self.seq = seq
 
 
+class DamagedMetadataError(FlightLogError):
+    """A metadata record fails its checksum (or cannot be parsed): its values are not used.
+
+    ``name`` is the record (``origin``, ``camera_mount`` ...).
+    """
+
+    def __init__(self, path: str, name: str, message: str) -> None:
+        super().__init__(path, message)
+        self.name = name
+
+
+class UntrustworthyLogError(FlightLogError):
+    """A log was read, but part of what it holds cannot be trusted (a photo that does
+    not decode, damaged metadata). Raised by ``inspect`` after it printed its summary."""
+
+
 class WriterError(WirescanError):
     """The flight-log writer cannot take or store a message."""
 

@@ -11,6 +11,7 @@ from typing import Any
 
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.LocationFix_pb2 import LocationFix
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
@@ -26,6 +27,7 @@ MESSAGE_CLASSES: dict[str, Any] = {
     contract.SCHEMA_POSE: PoseInFrame,
     contract.SCHEMA_FIX: LocationFix,
     contract.SCHEMA_LOG: Log,
+    contract.SCHEMA_FRAME_TRANSFORM: FrameTransform,
 }
 
 # foxglove.Log levels
@@ -86,6 +88,19 @@ def pose_message(
     msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(v) for v in position)
     o = msg.pose.orientation
     o.x, o.y, o.z, o.w = (float(v) for v in q_xyzw)
+    return msg
+
+
+def frame_transform_message(stamp: int, parent_frame_id: str, child_frame_id: str,
+                            translation_m: Sequence[float], q_parent_child_xyzw: Sequence[float]
+                            ) -> FrameTransform:
+    """``child`` placed in ``parent``: its origin at ``translation_m`` (parent frame) and
+    ``q_parent_child_xyzw`` rotating child vectors into the parent (Foxglove's convention)."""
+    msg = FrameTransform(timestamp=timestamp(stamp), parent_frame_id=parent_frame_id,
+                         child_frame_id=child_frame_id)
+    msg.translation.x, msg.translation.y, msg.translation.z = (float(v) for v in translation_m)
+    r = msg.rotation
+    r.x, r.y, r.z, r.w = (float(v) for v in q_parent_child_xyzw)
     return msg
 
 

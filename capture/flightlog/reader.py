@@ -5,13 +5,19 @@ format, keeps the metadata, calibrations, capture records, events and the
 timing of every topic, and remembers only a reference to each photo. Photos
 are then streamed one at a time with :meth:`FlightLog.iter_photos`, so a log of
 any size fits in memory. A file whose writer was killed is read up to its last
-complete record and :attr:`FlightLog.recovery` says so.
+complete record; a file with damaged bytes in the middle is read past them (see
+``scan``); :attr:`FlightLog.recovery` says which it was and what was lost.
+Metadata records are checked against their ``crc32`` where they carry one; a
+damaged record is reported in :attr:`FlightLog.metadata_problems` and never used
+(``origin`` and ``camera_mount`` raise :class:`DamagedMetadataError`).
 """
 
 from __future__ import annotations
 
+import base64
 import json
 import logging
+import math
 import os
 from array import array
 from collections.abc import Iterable, Iterator
@@ -20,10 +26,11 @@ from typing import Any
 
 import cv2
 import numpy as np
-from mcap.records import Channel, Message, Metadata, Schema
+from mcap.records import Channel, Header, Message, Metadata, Schema
 from mcap_protobuf.decoder import DecoderFactory
 
 from ..errors import (
+    DamagedMetadataError,
     LogNotFoundError,
     MissingTopicError,
     UndecodableImageError,
@@ -32,7 +39,7 @@ from ..errors import (
 )
 from . import contract, foxglove
 from .records import Calibration, CameraMount, CaptureRecord, LogMessage, Origin
-from .scan import ScanEnd, scan
+from .scan import Damage, ScanEnd, scan
 
 log = logging.getLogger(__name__)
 
@@ -67,17 +74,41 @@ class TopicInfo:
 
 @dataclass(frozen=True)
 class Recovery:
-    """What a reader could keep of a file that was cut (writer killed, disk full)."""
+    """What a reader could keep of a file that was cut (writer killed, disk full) or
+    damaged (bytes in the middle that do not read back: a failing card, a bad copy).
+
+    ``cut``: the file ends before its footer. ``damage``: every region skipped (or
+    read despite a hit field: ``repaired``). ``kind``: "cut", "damaged" or
+    "damaged and cut". ``photos_lost``: photos the damage took, where known (from
+    the summary's message counts, or from the gap in ``seq`` around each region);
+    ``lost_seqs`` their sequence numbers where the gaps tell.
+    """
 
     reason: str
     file_bytes: int
     kept_bytes: int
     last_message_ns: int | None
     approx_lost_s: float | None
+    cut: bool = True
+    damage: tuple[Damage, ...] = ()
+    summary: str = "missing"
+    photos_lost: int | None = None
+    lost_seqs: tuple[int, ...] = ()
+    cut_bytes: int = 0
 
     @property
     def lost_bytes(self) -> int:
         return self.file_bytes - self.kept_bytes
+
+    @property
+    def damaged(self) -> bool:
+        return bool(self.damage)
+
+    @property
+    def kind(self) -> str:
+        if self.damage and self.cut:
+            return "damaged and cut"
+        return "damaged" if self.damage else "cut"
 
 
 @dataclass(frozen=True)
@@ -126,6 +157,11 @@ class FlightLog:
         self.warnings: list[str] = []
         self.recovery: Recovery | None = None
         self.library = ""
+        # name -> why the record cannot be trusted (its values are not in ``metadata``)
+        self.metadata_problems: dict[str, str] = {}
+        self.metadata_verified: set[str] = set()
+        # photo messages that could not be read as a foxglove.CompressedImage: (seq, why)
+        self.unreadable_photos: list[tuple[int, str]] = []
         self._captures_by_key: dict[tuple[int, int], CaptureRecord] = {}
 
     # ------------------------------------------------------------------ opening
@@ -152,55 +188,110 @@ class FlightLog:
 
     def _index(self) -> None:
         end = ScanEnd()
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, Channel] = {}
         decoders = _Decoders()
+        raw_metadata: list[Metadata] = []
         last_ns: int | None = None
-        for record in scan(self.path, end):
-            if isinstance(record, Message):
-                channel = channels.get(record.channel_id)
-                if channel is None:
-                    continue
-                info = self.topics[channel.topic]
-                info.log_times_ns.append(record.log_time)
-                last_ns = record.log_time if last_ns is None else max(last_ns, record.log_time)
-                self._take(channel, schemas.get(channel.schema_id), record, decoders)
-            elif isinstance(record, Schema):
-                schemas[record.id] = record
-            elif isinstance(record, Channel):
-                channels[record.id] = record
-                if record.topic not in self.topics:
-                    schema = schemas.get(record.schema_id)
-                    self.topics[record.topic] = TopicInfo(
-                        record.topic, schema.name if schema else "", record.message_encoding)
-            elif isinstance(record, Metadata):
-                self.metadata[record.name] = dict(record.metadata)
-            elif hasattr(record, "library"):
-                self.library = record.library  # type: ignore[attr-defined]
-        if end.cut:
-            self.recovery = _recovery(end, self.topics, last_ns)
+        last_seq: int | None = None
+        open_damage: list[Damage] = []  # regions still waiting for the first photo after
+        seen_damage = 0
+        photo_channels: set[int] = set()
+        for channel, schema, record in _records(self.path, end, raw_metadata):
+            for d in end.damage[seen_damage:]:
+                d.before_ns, d.seq_before = last_ns, last_seq
+                open_damage.append(d)
+            seen_damage = len(end.damage)
+            if isinstance(record, Header):
+                self.library = record.library
+                continue
+            info = self.topics.get(channel.topic)
+            if info is None:
+                info = self.topics[channel.topic] = TopicInfo(
+                    channel.topic, schema.name if schema else "", channel.message_encoding)
+            info.log_times_ns.append(record.log_time)
+            last_ns = record.log_time if last_ns is None else max(last_ns, record.log_time)
+            for d in open_damage:
+                if d.after_ns is None:
+                    d.after_ns = record.log_time
+            seq = self._take(channel, schema, record, decoders)
+            if seq is not None:
+                photo_channels.add(channel.id)
+                for d in open_damage:
+                    if d.seq_before is not None and seq > d.seq_before + 1:
+                        d.lost_seqs = tuple(range(d.seq_before + 1, seq))
+                open_damage = []
+                last_seq = seq
+        self._take_metadata(raw_metadata, end)
+        if end.cut or end.damage:
+            self.recovery = _recovery(end, self.topics, last_ns, len(self.photos), photo_channels)
+
+    def _take_metadata(self, records: list[Metadata], end: ScanEnd) -> None:
+        """Keep the metadata records that pass their checksum; report the others."""
+        flight = next((r for r in records if r.name == contract.META_FLIGHT), None)
+        declared = flight is not None and \
+            flight.metadata.get(contract.META_CHECKSUM_DECLARATION) == contract.META_CHECKSUM_KEY
+        for record in records:
+            data = dict(record.metadata)
+            problem = contract.metadata_problem(record.name, data, declared)
+            name = record.name if problem is None else \
+                contract.closest_metadata_name(record.name)
+            if problem is None:
+                self.metadata[name] = data
+                self.metadata_problems.pop(name, None)
+                if contract.META_CHECKSUM_KEY in data:
+                    self.metadata_verified.add(name)
+            else:
+                self.metadata.pop(name, None)
+                self.metadata_verified.discard(name)
+                self.metadata_problems[name] = problem
+        # records the scan could not even parse: named by the summary's index where it has one
+        index = {m.offset: m.name for m in end.summary.metadata_indexes} if end.summary else {}
+        for d in end.damage:
+            if d.repaired:
+                continue
+            names = [n for off, n in index.items() if d.start <= off < d.end]
+            if not names and d.what == "metadata":
+                names = [f"metadata at byte {d.start}"]
+            for n in names:
+                if n not in self.metadata or n in self.metadata_problems:
+                    self.metadata.pop(n, None)
+                    self.metadata_problems[n] = f"is unreadable ({d.detail})"
 
     def _take(self, channel: Channel, schema: Schema | None, record: Message,
-              decoders: _Decoders) -> None:
+              decoders: _Decoders) -> int | None:
+        """Keep what the index needs of one message; the photo's seq if it is one."""
         topic = channel.topic
-        if topic == contract.TOPIC_IMAGE:
+        if topic not in _INDEXED_TOPICS:
+            return None
+        try:
             msg = decoders.decode(channel, schema, record.data)
-            stamp = foxglove.stamp_ns(msg.timestamp) if msg.HasField("timestamp") else \
-                record.publish_time
-            self.photos.append(PhotoRef(record.sequence, stamp, msg.format, len(msg.data)))
-        elif topic == contract.TOPIC_CAPTURE:
-            try:
-                self.captures.append(CaptureRecord.from_json(json.loads(record.data)))
-            except (ValueError, KeyError, TypeError) as exc:
-                self.warnings.append(f"a {topic} record could not be read ({exc}); skipped")
-        elif topic == contract.TOPIC_CALIBRATION:
-            self.calibrations.append(
-                foxglove.calibration_from_message(decoders.decode(channel, schema, record.data)))
-        elif topic == contract.TOPIC_EVENT:
-            self.events.append(_log_message(channel, schema, record, decoders))
+            if topic == contract.TOPIC_IMAGE:
+                stamp, fmt, data = _image_fields(msg, record.publish_time)
+                self.photos.append(PhotoRef(record.sequence, stamp, fmt, len(data)))
+                return record.sequence
+            if topic == contract.TOPIC_CAPTURE:
+                self.captures.append(CaptureRecord.from_json(msg))
+            elif topic == contract.TOPIC_CALIBRATION:
+                self.calibrations.append(foxglove.calibration_from_message(msg))
+            elif topic == contract.TOPIC_EVENT:
+                self.events.append(LogMessage(topic, schema.name if schema else "",
+                                              record.log_time, record.publish_time,
+                                              record.sequence, msg))
+        except Exception as exc:  # a message this reader cannot use: said, skipped
+            what = f"photo seq {record.sequence}" if topic == contract.TOPIC_IMAGE else \
+                f"a {topic} message"
+            if topic == contract.TOPIC_IMAGE:
+                self.unreadable_photos.append((record.sequence, str(exc)))
+            self.warnings.append(f"{what} could not be read ({type(exc).__name__}: {exc}); "
+                                 "skipped")
+        return None
 
     def _check_format(self) -> None:
         flight = self.metadata.get(contract.META_FLIGHT)
+        problem = self.metadata_problems.get(contract.META_FLIGHT)
+        if flight is None and problem is not None:
+            raise DamagedMetadataError(self.path, contract.META_FLIGHT,
+                                       f"the 'flight' metadata record {problem}: its format "
+                                       "and version cannot be trusted")
         if flight is None:
             raise WrongFormatError(self.path, "an MCAP file but not a wirescan flight log "
                                    "(no 'flight' metadata record)")
@@ -228,31 +319,91 @@ class FlightLog:
         lost = [c.seq for c in self.captures if (c.seq, c.stamp_ns) not in photo_keys]
         if lost:
             self.warnings.append(f"capture records without a photo (seq {_ranges(lost)})")
-        if contract.META_ORIGIN not in self.metadata:
+        for name, problem in sorted(self.metadata_problems.items()):
+            self.warnings.append(f"metadata record '{name}' {problem}: its values are not used")
+        if contract.META_ORIGIN not in self.metadata and \
+                contract.META_ORIGIN not in self.metadata_problems:
             self.warnings.append("no origin metadata: results cannot be geo-referenced")
-        if contract.META_CAMERA_MOUNT not in self.metadata:
+        if contract.META_CAMERA_MOUNT not in self.metadata and \
+                contract.META_CAMERA_MOUNT not in self.metadata_problems:
             self.warnings.append("no camera_mount metadata")
+        image = self.topics.get(contract.TOPIC_IMAGE)
+        if image is not None and image.message_encoding != "protobuf":
+            self.warnings.append(f"{contract.TOPIC_IMAGE} is {image.message_encoding}-encoded "
+                                 "(the contract says protobuf); read as Foxglove's "
+                                 "CompressedImage in that encoding")
         if self.recovery is not None:
             r = self.recovery
             lost_s = "" if r.approx_lost_s is None else f", about {r.approx_lost_s:.1f} s"
-            self.warnings.append(
-                f"file was cut ({r.reason}); recovered every complete message, "
-                f"lost {r.lost_bytes} bytes at the end{lost_s}")
+            if r.damage:
+                lost = [d for d in r.damage if not d.repaired]
+                photos = "" if r.photos_lost is None else f", {r.photos_lost} photo(s) lost"
+                seqs = f" (seq {_ranges(list(r.lost_seqs))})" if r.lost_seqs else ""
+                self.warnings.append(
+                    f"file is damaged: {len(lost)} region(s) unreadable, "
+                    f"{sum(d.lost_bytes for d in lost)} bytes skipped{photos}{seqs}; "
+                    f"{len(r.damage) - len(lost)} damaged field(s) read around; "
+                    "every record after the damage was read")
+            if r.cut:
+                self.warnings.append(
+                    f"file was cut ({r.reason}); recovered every complete message, "
+                    f"lost {r.cut_bytes} bytes at the end{lost_s}")
 
     # ------------------------------------------------------------------ metadata
     @property
     def flight(self) -> dict[str, str]:
         return self.metadata.get(contract.META_FLIGHT, {})
 
+    def _damaged(self, name: str, what: str) -> DamagedMetadataError | None:
+        problem = self.metadata_problems.get(name)
+        if problem is None and name not in self.metadata:
+            # not there: was it among the records that could not even be parsed?
+            unnamed = [n for n in self.metadata_problems if n.startswith("metadata at byte")]
+            if unnamed:
+                problem = (f"is missing and a metadata record could not be read "
+                           f"({unnamed[0]}): it may have been this one")
+        if problem is None:
+            return None
+        return DamagedMetadataError(self.path, name, f"the '{name}' metadata record {problem}: "
+                                    f"{what} cannot be trusted")
+
     @property
     def origin(self) -> Origin | None:
+        """The ``enu`` origin; None if the log has none. Raises
+        :class:`DamagedMetadataError` if the record is damaged (never a wrong origin)."""
+        error = self._damaged(contract.META_ORIGIN, "the enu origin (lat, lon, alt)")
+        if error is not None:
+            raise error
         data = self.metadata.get(contract.META_ORIGIN)
-        return Origin.from_metadata(data) if data else None
+        if not data:
+            return None
+        try:
+            origin = Origin.from_metadata(data)
+        except (KeyError, ValueError) as exc:
+            raise DamagedMetadataError(self.path, contract.META_ORIGIN,
+                                       f"the 'origin' metadata record is unreadable ({exc})"
+                                       ) from None
+        if not (all(math.isfinite(v) for v in (origin.lat_deg, origin.lon_deg, origin.alt_m))
+                and abs(origin.lat_deg) <= 90 and abs(origin.lon_deg) <= 180):
+            raise DamagedMetadataError(self.path, contract.META_ORIGIN,
+                                       f"the 'origin' metadata record is out of range {data}")
+        return origin
 
     @property
     def camera_mount(self) -> CameraMount | None:
+        """The camera mount; None if absent; :class:`DamagedMetadataError` if damaged."""
+        error = self._damaged(contract.META_CAMERA_MOUNT, "the camera mount")
+        if error is not None:
+            raise error
         data = self.metadata.get(contract.META_CAMERA_MOUNT)
-        return CameraMount.from_metadata(data) if data else None
+        if not data:
+            return None
+        try:
+            return CameraMount.from_metadata(data)
+        except (KeyError, ValueError, TypeError) as exc:
+            raise DamagedMetadataError(self.path, contract.META_CAMERA_MOUNT,
+                                       f"the 'camera_mount' metadata record is unreadable "
+                                       f"({exc})") from None
 
     @property
     def calibration(self) -> Calibration:
@@ -264,30 +415,124 @@ class FlightLog:
 
     # ------------------------------------------------------------------ streaming
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[LogMessage]:
-        """Every message (of ``topics``, if given), decoded, in file order."""
+        """Every message (of ``topics``, if given), decoded, in file order.
+
+        A message that does not decode with its channel's schema is skipped (the
+        index pass said so in ``warnings``).
+        """
         wanted = None if topics is None else set(topics)
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, Channel] = {}
         decoders = _Decoders()
-        for record in scan(self.path, ScanEnd()):
-            if isinstance(record, Message):
-                channel = channels.get(record.channel_id)
-                if channel is None or (wanted is not None and channel.topic not in wanted):
-                    continue
-                yield _log_message(channel, schemas.get(channel.schema_id), record, decoders)
-            elif isinstance(record, Schema):
-                schemas[record.id] = record
-            elif isinstance(record, Channel):
-                channels[record.id] = record
+        for channel, schema, record in _records(self.path, ScanEnd(), []):
+            if isinstance(record, Header):
+                continue
+            if wanted is not None and channel.topic not in wanted:
+                continue
+            try:
+                yield _log_message(channel, schema, record, decoders)
+            except Exception:  # noqa: BLE001  (reported at open)
+                continue
 
     def iter_photos(self) -> Iterator[Photo]:
         """Each photo in file order with its capture record, one in memory at a time."""
         index = self._captures_by_key
         for m in self.messages([contract.TOPIC_IMAGE]):
-            stamp = foxglove.stamp_ns(m.data.timestamp) if m.data.HasField("timestamp") else \
-                m.publish_time_ns
-            yield Photo(m.sequence, stamp, m.data.format, m.data.data,
-                        index.get((m.sequence, stamp)), self.path)
+            try:
+                stamp, fmt, data = _image_fields(m.data, m.publish_time_ns)
+            except ValueError:
+                continue
+            yield Photo(m.sequence, stamp, fmt, data, index.get((m.sequence, stamp)), self.path)
+
+
+_INDEXED_TOPICS = {contract.TOPIC_IMAGE, contract.TOPIC_CAPTURE, contract.TOPIC_CALIBRATION,
+                   contract.TOPIC_EVENT}
+
+
+def _image_fields(msg: Any, publish_ns: int) -> tuple[int, str, bytes]:
+    """(mid-exposure stamp, format, bytes) of a ``foxglove.CompressedImage``, protobuf or
+    JSON (Foxglove's JSON form: ``timestamp`` {sec, nsec}, ``data`` base64)."""
+    if isinstance(msg, dict):
+        data = msg.get("data")
+        if isinstance(data, str):
+            try:
+                raw = base64.b64decode(data, validate=True)
+            except ValueError:
+                raise ValueError("its data is not base64") from None
+        elif isinstance(data, list) and all(isinstance(v, int) and 0 <= v < 256 for v in data):
+            raw = bytes(data)
+        else:
+            raise ValueError("no image data in it")
+        ts = msg.get("timestamp")
+        stamp = publish_ns
+        if isinstance(ts, dict) and isinstance(ts.get("sec"), int):
+            stamp = ts["sec"] * 1_000_000_000 + int(ts.get("nsec", 0))
+        return stamp, str(msg.get("format", "")), raw
+    if hasattr(msg, "HasField") and hasattr(msg, "data") and hasattr(msg, "format"):
+        stamp = foxglove.stamp_ns(msg.timestamp) if msg.HasField("timestamp") else publish_ns
+        return stamp, msg.format, bytes(msg.data)
+    raise ValueError("not a foxglove.CompressedImage")
+
+
+def _records(path: str, end: ScanEnd, metadata: list[Metadata]
+             ) -> Iterator[tuple[Channel, Schema | None, Any]]:
+    """(channel, schema, message) of every message whose channel is known, and
+    (None, None, header); metadata records are appended to ``metadata``.
+
+    A channel whose Channel record was lost to damage is taken from the summary,
+    or from the ``wirescan.channel`` metadata its writer left outside the chunks.
+    """
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    fallback: dict[int, tuple[Channel, Schema | None]] = {}
+    for record in scan(path, end):
+        if isinstance(record, Message):
+            channel = channels.get(record.channel_id)
+            if channel is not None:
+                schema = schemas.get(channel.schema_id)
+                if schema is None and end.summary is not None:
+                    schema = end.summary.schemas.get(channel.schema_id)
+                yield channel, schema, record
+                continue
+            if end.summary is not None and record.channel_id in end.summary.channels:
+                channel = end.summary.channels[record.channel_id]
+                yield channel, end.summary.schemas.get(channel.schema_id), record
+            elif record.channel_id in fallback:
+                channel, schema = fallback[record.channel_id]
+                yield channel, schemas.get(channel.schema_id, schema), record
+        elif isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        elif isinstance(record, Metadata):
+            if record.name == contract.META_CHANNEL:
+                known = _channel_from_metadata(record)
+                if known is not None:
+                    fallback[known[0].id] = known
+            else:
+                metadata.append(record)
+        elif isinstance(record, Header):
+            yield None, None, record  # type: ignore[misc]
+
+
+def _channel_from_metadata(record: Metadata) -> tuple[Channel, Schema | None] | None:
+    data = dict(record.metadata)
+    if contract.metadata_problem(record.name, data, False) is not None:
+        return None
+    try:
+        channel_id = int(data["channel_id"])
+        schema_id = int(data.get("schema_id", "0"))
+        channel = Channel(id=channel_id, topic=data["topic"], schema_id=schema_id,
+                          message_encoding=data["message_encoding"], metadata={})
+    except (KeyError, ValueError):
+        return None
+    name = data.get("schema_name", "")
+    schema = None
+    if name in foxglove.MESSAGE_CLASSES:  # the schema itself is Foxglove's, known here
+        schema = Schema(id=0x10000 + channel_id, name=name, encoding="protobuf",
+                        data=foxglove.schema_data(name))
+    elif name:
+        schema = Schema(id=0x10000 + channel_id, name=name,
+                        encoding=data.get("schema_encoding", ""), data=b"")
+    return channel, schema
 
 
 class _Decoders:
@@ -315,13 +560,41 @@ def _log_message(channel: Channel, schema: Schema | None, record: Message,
                       decoders.decode(channel, schema, record.data))
 
 
-def _recovery(end: ScanEnd, topics: dict[str, TopicInfo], last_ns: int | None) -> Recovery:
+def _recovery(end: ScanEnd, topics: dict[str, TopicInfo], last_ns: int | None,
+              photos_read: int, photo_channels: set[int]) -> Recovery:
     first = [t.first_ns for t in topics.values() if t.count]
     approx = None
-    if first and last_ns is not None and last_ns > min(first) and end.complete_bytes > 0:
+    cut_bytes = end.file_bytes - end.cut_at if end.cut_at is not None else 0
+    if end.cut and first and last_ns is not None and last_ns > min(first) and \
+            end.complete_bytes > 0:
         rate = end.complete_bytes / ((last_ns - min(first)) / 1e9)  # bytes per second
-        approx = end.lost_bytes / rate if rate > 0 else None
-    return Recovery(end.reason, end.file_bytes, end.complete_bytes, last_ns, approx)
+        approx = cut_bytes / rate if rate > 0 else None
+    damaged_s = sum((d.after_ns - d.before_ns) / 1e9 for d in end.damage
+                    if not d.repaired and d.after_ns is not None and d.before_ns is not None)
+    if damaged_s:
+        approx = (approx or 0.0) + damaged_s
+    lost_seqs = tuple(sorted({s for d in end.damage for s in d.lost_seqs}))
+    photos_lost: int | None = len(lost_seqs) if lost_seqs or not end.damage else None
+    stats = end.summary.statistics if end.summary is not None else None
+    if stats is not None and end.summary is not None:
+        image_ids = [c.id for c in end.summary.channels.values()
+                     if c.topic == contract.TOPIC_IMAGE]
+        if image_ids:
+            written = sum(stats.channel_message_counts.get(i, 0) for i in image_ids)
+            photos_lost = max(0, written - photos_read)
+    if all(d.repaired for d in end.damage) and not end.cut:
+        photos_lost = 0
+    lost = sum(d.lost_bytes for d in end.damage) + cut_bytes
+    parts = []
+    if end.damage:
+        first_bad = min(end.damage, key=lambda d: d.start)
+        parts.append(f"damaged: {len(end.damage)} region(s), the first at byte "
+                     f"{first_bad.start} ({first_bad.detail})")
+    if end.cut:
+        parts.append(end.reason)
+    return Recovery("; ".join(parts), end.file_bytes, end.file_bytes - lost, last_ns, approx,
+                    cut=end.cut, damage=tuple(end.damage), summary=end.summary_state,
+                    photos_lost=photos_lost, lost_seqs=lost_seqs, cut_bytes=cut_bytes)
 
 
 def _ranges(values: list[int]) -> str:

@@ -7,6 +7,19 @@ every photo and at least every ``flush_interval_s`` otherwise, so that a killed
 process or a power cut loses at most the last second and never a photo whose
 :class:`Durable` receipt has fired.
 
+For a reader that meets damaged bytes later (see ``scan``): each photo gets a
+chunk of its own (the open chunk is closed before it; its image, capture
+record, camera pose and frame transform go in together), so a damaged chunk
+costs at most one photo; every metadata record carries a ``crc32``; and each
+channel's topic and schema are also written as ``wirescan.channel`` metadata
+outside the chunks, so that a damaged chunk does not take a channel's
+definition with it.
+
+For Foxglove it writes ``foxglove.FrameTransform`` on ``/tf``: ``body`` ->
+``camera`` from the camera mount (when the mount is set), ``enu`` -> ``body``
+with every vehicle pose and, from its pose prior, with every photo (``enu`` ->
+``camera`` when the mount is not known).
+
 Use it as a context manager; the file is always finished (summary and footer),
 also on an exception and on SIGTERM (in the main thread a SIGTERM raises
 :class:`SystemExit` so the ``with`` block unwinds).
@@ -31,7 +44,10 @@ from typing import IO, Any
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
+import numpy as np
+
 from ..errors import WriterClosed, WriterError, WriterQueueFull
+from ..rotations import quat_mul, quat_to_matrix
 from . import contract, foxglove
 from .records import Calibration, CameraMount, CaptureRecord, Origin
 
@@ -81,7 +97,9 @@ class _Item:
     publish_time_ns: int = 0
     sequence: int = 0
     receipt: Durable | None = None
-    extra: tuple[tuple[str, Any, int, int], ...] = ()  # further (topic, payload, ...) of a photo
+    # further messages that go with this one: (topic, schema, payload, publish_ns, sequence);
+    # a photo's (capture, pose, transform) are written before its image
+    extra: tuple[tuple[str, str, Any, int, int], ...] = ()
 
 
 class FlightLogWriter:
@@ -132,7 +150,9 @@ class FlightLogWriter:
             "started_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
             "vehicle": vehicle,
             "camera": camera,
+            contract.META_CHECKSUM_DECLARATION: contract.META_CHECKSUM_KEY,
         }
+        self._mount = camera_mount
         self._initial_metadata: list[tuple[str, dict[str, str]]] = [
             (contract.META_FLIGHT, self._flight)
         ]
@@ -158,10 +178,12 @@ class FlightLogWriter:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         for name, data in self._initial_metadata:
-            self._mcap.add_metadata(name, data)
+            self._mcap.add_metadata(name, contract.with_checksum(name, data))
         self._sync()
         self._thread = threading.Thread(target=self._run, name="flightlog-writer", daemon=True)
         self._thread.start()
+        if self._mount is not None:
+            self._mount_transform(self._mount)
         if self._handle_sigterm and threading.current_thread() is threading.main_thread():
             if signal.getsignal(signal.SIGTERM) in (signal.SIG_DFL, None):
                 self._old_sigterm = signal.signal(signal.SIGTERM, _raise_system_exit)
@@ -207,6 +229,37 @@ class FlightLogWriter:
 
     def set_camera_mount(self, mount: CameraMount) -> None:
         self.write_metadata(contract.META_CAMERA_MOUNT, mount.to_metadata())
+        self._mount = mount
+        self._mount_transform(mount)
+
+    def write_frame_transform(self, stamp_ns: int, parent_frame_id: str, child_frame_id: str,
+                              translation_m: Sequence[float],
+                              q_parent_child_xyzw: Sequence[float]) -> None:
+        """One ``foxglove.FrameTransform`` on ``/tf`` (child placed in parent)."""
+        msg = foxglove.frame_transform_message(stamp_ns, parent_frame_id, child_frame_id,
+                                               translation_m, q_parent_child_xyzw)
+        self._message(contract.TOPIC_TF, contract.SCHEMA_FRAME_TRANSFORM, msg, stamp_ns)
+
+    def _mount_transform(self, mount: CameraMount) -> None:
+        """The static ``body`` -> ``camera`` transform (stamped now: it holds from here on)."""
+        self.write_frame_transform(self._clock(), contract.FRAME_BODY, contract.FRAME_CAMERA,
+                                   mount.t_body_camera_m, mount.q_body_camera_xyzw)
+
+    def _photo_transform(self, capture: CaptureRecord) -> Any:
+        """The photo's pose prior as a transform: ``enu`` -> ``body`` through the mount
+        (so that the static ``body`` -> ``camera`` places the camera), or ``enu`` ->
+        ``camera`` directly when the mount is not known."""
+        mount = self._mount
+        p_cam = np.asarray(capture.position_enu_m, dtype=float)
+        if mount is None:
+            return foxglove.frame_transform_message(capture.stamp_ns, contract.FRAME_ENU,
+                                                    contract.FRAME_CAMERA, p_cam,
+                                                    capture.q_enu_camera_xyzw)
+        qx, qy, qz, qw = mount.q_body_camera_xyzw
+        q_enu_body = quat_mul(capture.q_enu_camera_xyzw, (-qx, -qy, -qz, qw))
+        p_body = p_cam - quat_to_matrix(q_enu_body) @ np.asarray(mount.t_body_camera_m, float)
+        return foxglove.frame_transform_message(capture.stamp_ns, contract.FRAME_ENU,
+                                                contract.FRAME_BODY, p_body, q_enu_body)
 
     def write_calibration(self, cal: Calibration, stamp_ns: int | None = None) -> None:
         stamp = self._clock() if stamp_ns is None else stamp_ns
@@ -223,12 +276,15 @@ class FlightLogWriter:
         if capture is not None and (capture.seq != seq or capture.stamp_ns != stamp_ns):
             raise ValueError("capture record's seq/stamp_ns must equal the photo's")
         now = self._clock()
-        extra: list[tuple[str, Any, int, int]] = []
+        extra: list[tuple[str, str, Any, int, int]] = []
         if capture is not None:
-            extra.append((contract.TOPIC_CAPTURE, capture.to_json(), stamp_ns, seq))
+            extra.append((contract.TOPIC_CAPTURE, contract.SCHEMA_CAPTURE, capture.to_json(),
+                          stamp_ns, seq))
             pose = foxglove.pose_message(stamp_ns, contract.FRAME_ENU, capture.position_enu_m,
                                          capture.q_enu_camera_xyzw)
-            extra.append((contract.TOPIC_CAMERA_POSE, pose, stamp_ns, seq))
+            extra.append((contract.TOPIC_CAMERA_POSE, contract.SCHEMA_POSE, pose, stamp_ns, seq))
+            extra.append((contract.TOPIC_TF, contract.SCHEMA_FRAME_TRANSFORM,
+                          self._photo_transform(capture), stamp_ns, seq))
         receipt = Durable()
         self._put(_Item("message", contract.TOPIC_IMAGE, contract.SCHEMA_IMAGE,
                         foxglove.image_message(stamp_ns, data, fmt), now, stamp_ns, seq,
@@ -242,8 +298,15 @@ class FlightLogWriter:
 
     def write_vehicle_pose(self, stamp_ns: int, position_enu_m: Sequence[float],
                            q_enu_body_xyzw: Sequence[float]) -> None:
+        """The vehicle body pose in ``enu`` (``/vehicle/pose``), and the same as the
+        ``enu`` -> ``body`` frame transform on ``/tf``."""
         msg = foxglove.pose_message(stamp_ns, contract.FRAME_ENU, position_enu_m, q_enu_body_xyzw)
-        self._message(contract.TOPIC_VEHICLE_POSE, contract.SCHEMA_POSE, msg, stamp_ns)
+        tf = foxglove.frame_transform_message(stamp_ns, contract.FRAME_ENU, contract.FRAME_BODY,
+                                              position_enu_m, q_enu_body_xyzw)
+        self._put(_Item("message", contract.TOPIC_VEHICLE_POSE, contract.SCHEMA_POSE, msg,
+                        self._clock(), stamp_ns,
+                        extra=((contract.TOPIC_TF, contract.SCHEMA_FRAME_TRANSFORM, tf,
+                                stamp_ns, 0),)))
 
     def write_mavlink(self, name: str, fields: dict[str, Any], *, sysid: int, compid: int,
                       stamp_ns: int | None = None) -> None:
@@ -337,14 +400,20 @@ class FlightLogWriter:
 
     def _write(self, item: _Item) -> None:
         if item.kind == "metadata":
-            self._mcap.add_metadata(item.topic, item.payload)
+            self._mcap.add_metadata(item.topic, contract.with_checksum(item.topic, item.payload))
             return
+        if item.receipt is not None:
+            # a photo: the chunk so far is closed (not yet fsynced: the photo's fsync
+            # covers both), so that the photo's chunk holds that photo alone
+            self._mcap.flush()
+        for topic, schema, payload, publish, seq in item.extra:
+            if item.receipt is not None:
+                self._add(topic, schema, payload, item.log_time_ns, publish, seq)
         self._add(item.topic, item.schema, item.payload, item.log_time_ns, item.publish_time_ns,
                   item.sequence)
-        for topic, payload, publish, seq in item.extra:
-            schema = contract.SCHEMA_CAPTURE if topic == contract.TOPIC_CAPTURE else \
-                contract.SCHEMA_POSE
-            self._add(topic, schema, payload, item.log_time_ns, publish, seq)
+        for topic, schema, payload, publish, seq in item.extra:
+            if item.receipt is None:
+                self._add(topic, schema, payload, item.log_time_ns, publish, seq)
         self.stats.written += 1
 
     def _add(self, topic: str, schema: str, payload: Any, log_ns: int, publish_ns: int,
@@ -374,6 +443,13 @@ class FlightLogWriter:
         encoding = "json" if isinstance(payload, dict) else "protobuf"
         channel = self._mcap.register_channel(topic, encoding, schema_id)
         self._channels[topic] = channel
+        # outside the chunks, so that losing the chunk that holds the Channel record
+        # does not lose the channel (see contract.META_CHANNEL)
+        info = {"channel_id": str(channel), "topic": topic, "message_encoding": encoding,
+                "schema_id": str(schema_id), "schema_name": schema,
+                "schema_encoding": "protobuf" if encoding == "protobuf" else "jsonschema"}
+        self._mcap.add_metadata(contract.META_CHANNEL,
+                                contract.with_checksum(contract.META_CHANNEL, info))
         return channel
 
     def _report_drops(self) -> None:
