@@ -6,7 +6,8 @@ CAMERA_CAPTURE_STATUS; handles MAV_CMD_IMAGE_START_CAPTURE (interval, count,
 and a repeated single-capture sequence number taken once) and
 MAV_CMD_IMAGE_STOP_CAPTURE, and the older MAV_CMD_DO_DIGICAM_CONTROL; sends
 CAMERA_IMAGE_CAPTURED with the geotag and a monotonic image index for each
-photo. The photos themselves are taken by the capture session's own thread:
+photo once it is on disk (``capture_result`` 0 for a photo that did not get
+there). The photos themselves are taken by the capture session's own thread:
 this handler only queues requests and answers.
 """
 
@@ -169,8 +170,12 @@ class CameraProtocol:
                                                    0, free, self.image_index)
         self.link.send(msg)
 
-    def image_captured(self, record: CaptureRecord | None, ok: bool) -> None:
-        """CAMERA_IMAGE_CAPTURED for the photo just recorded (index counts every attempt)."""
+    def image_captured(self, record: CaptureRecord | None, ok: bool,
+                       index: int | None = None) -> None:
+        """CAMERA_IMAGE_CAPTURED for one photo: sent once the photo is on disk (result 1)
+        or known not to get there (result 0). ``index`` is the photo's place among every
+        photo taken (the session numbers them at the trigger; announcements of photos
+        still on their way to the disk may come later)."""
         mav = self.link.conn.mav
         lat = lon = alt = 0
         q = [1.0, 0.0, 0.0, 0.0]
@@ -180,11 +185,13 @@ class CameraProtocol:
         if record is not None:
             x, y, z, w = record.q_enu_camera_xyzw
             q = [w, x, y, z]
+        if index is None:
+            index = self.image_index
         stamp_us = record.stamp_ns // 1000 if record is not None else 0
         self.link.send(mav.camera_image_captured_encode(
-            self._boot_ms(), stamp_us, 0, lat, lon, alt, 0, q, self.image_index, 1 if ok else 0,
-            f"flight.mcap#{self.image_index}".encode()))
-        self.image_index += 1
+            self._boot_ms(), stamp_us, 0, lat, lon, alt, 0, q, index, 1 if ok else 0,
+            f"flight.mcap#{index}".encode()))
+        self.image_index = max(self.image_index, index + 1)
 
 
 def _pad(text: str, n: int) -> list[int]:

@@ -20,6 +20,34 @@ from .flightlog import Calibration
 GROUP = "wirescan.cameras"
 
 
+def setting(settings: dict[str, Any], key: str, default: Any, *, kind: type = float,
+            positive: bool = False, minimum: float | None = None) -> Any:
+    """One ``[camera]`` value, checked: a number of the right kind (finite, positive ...)."""
+    value = settings.get(key, default)
+    ok = not isinstance(value, bool) and isinstance(value, (int, float)) and \
+        (kind is float or float(value).is_integer())
+    if ok:
+        x = kind(value)
+        ok = np.isfinite(x) and not (positive and x <= 0) and \
+            not (minimum is not None and x < minimum)
+    if not ok:
+        what = "an integer" if kind is int else "a number"
+        cond = " > 0" if positive else "" if minimum is None else f" >= {minimum:g}"
+        raise CameraError(f"[camera] {key} = {value!r}: must be {what}{cond}")
+    return x
+
+
+def matrix_setting(settings: dict[str, Any], key: str, n: tuple[int, ...]) -> tuple[float, ...]:
+    """A list of one of the lengths ``n`` of finite numbers (K: 9, D: 5 or 8)."""
+    value = settings[key]
+    if not isinstance(value, list) or len(value) not in n or not all(
+            not isinstance(v, bool) and isinstance(v, (int, float)) and np.isfinite(v)
+            for v in value):
+        raise CameraError(f"[camera] {key} = {value!r}: must be a list of "
+                          f"{' or '.join(map(str, n))} finite numbers")
+    return tuple(float(v) for v in value)
+
+
 def camera_names() -> list[str]:
     return sorted(ep.name for ep in entry_points(group=GROUP))
 
@@ -45,6 +73,21 @@ class UvcCamera:
         self.settings = settings
         self.clock = clock
         self._cap: cv2.VideoCapture | None = None
+        for key in ("width", "height"):
+            if key in settings:
+                setting(settings, key, 0, kind=int, positive=True)
+        setting(settings, "exposure_s", 0.005, positive=True)
+        setting(settings, "latency_s", 0.03, minimum=0.0)
+        q = setting(settings, "jpeg_quality", 92, kind=int, positive=True)
+        if q > 100:
+            raise CameraError(f"[camera] jpeg_quality = {q}: must be 1..100")
+        if "K" in settings:
+            K = matrix_setting(settings, "K", (9,))
+            if K[0] <= 0 or K[4] <= 0:
+                raise CameraError(f"[camera] K = {list(K)}: the focal lengths K[0], K[4] "
+                                  "must be > 0")
+        if "D" in settings:
+            matrix_setting(settings, "D", (5, 8))
 
     def open(self) -> None:
         dev = self.settings.get("device", 0)
@@ -100,10 +143,10 @@ class PatternCamera:
 
     def __init__(self, settings: dict[str, Any], clock: Clock) -> None:
         self.clock = clock
-        self.width = int(settings.get("width", 640))
-        self.height = int(settings.get("height", 480))
-        self.exposure_s = float(settings.get("exposure_s", 0.002))
-        self._rng = np.random.default_rng(int(settings.get("seed", 0)))
+        self.width = setting(settings, "width", 640, kind=int, minimum=8)
+        self.height = setting(settings, "height", 480, kind=int, minimum=8)
+        self.exposure_s = setting(settings, "exposure_s", 0.002, positive=True)
+        self._rng = np.random.default_rng(setting(settings, "seed", 0, kind=int, minimum=0))
 
     def open(self) -> None:
         pass

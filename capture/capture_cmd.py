@@ -7,9 +7,12 @@ import math
 import signal
 import sys
 import threading
+import tempfile
 import tomllib
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from .cameras import camera_names, make_camera
 from .clock import SystemClock
@@ -17,7 +20,7 @@ from .errors import WirescanError
 from .flightlog import CameraMount
 from .link import VehicleLink, load_signing_key
 from .pose_prior import PriorConfig
-from .recorder import CaptureSession, Trigger
+from .recorder import CaptureFailed, CaptureSession, Trigger
 from .rotations import R_BODY_CAMERA_FORWARD, axis_angle_matrix, matrix_to_quat
 
 CONFIG_KEYS = {
@@ -66,6 +69,8 @@ def load_config(path: str | None) -> dict[str, Any]:
         if section not in CONFIG_KEYS:
             raise ConfigError(f"{path}: unknown section [{section}]; known: "
                               f"{', '.join(sorted(CONFIG_KEYS))}")
+        if not isinstance(value, dict):
+            raise ConfigError(f"{path}: {section} must be a table ([{section}]), not a value")
         allowed = CONFIG_KEYS[section]
         if allowed is not None:
             unknown = sorted(set(value) - allowed)
@@ -74,32 +79,121 @@ def load_config(path: str | None) -> dict[str, Any]:
     return data
 
 
-def mount_from(cfg: dict[str, Any]) -> CameraMount:
+def _number(path: str, section: str, key: str, value: Any, *, positive: bool = False,
+            minimum: float | None = None) -> float:
+    where = f"{path}: [{section}] {key}"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{where} = {value!r}: must be a number")
+    x = float(value)
+    if not math.isfinite(x):
+        raise ConfigError(f"{where} = {value!r}: must be finite")
+    if positive and x <= 0:
+        raise ConfigError(f"{where} = {value!r}: must be greater than 0")
+    if minimum is not None and x < minimum:
+        raise ConfigError(f"{where} = {value!r}: must be at least {minimum:g}")
+    return x
+
+
+def _vector(path: str, section: str, key: str, value: Any, n: int) -> tuple[float, ...]:
+    if not isinstance(value, list) or len(value) != n:
+        raise ConfigError(f"{path}: [{section}] {key} = {value!r}: must be a list of {n} "
+                          "numbers")
+    return tuple(_number(path, section, f"{key}[{i}]", v) for i, v in enumerate(value))
+
+
+# A quaternion written in a config is a unit one up to its printed digits: 4 decimals
+# already give |q| within 2e-4 of 1. Further off it is a typo (or [0,0,0,0]), not rounding.
+UNIT_QUATERNION_TOLERANCE = 1e-3
+
+
+def mount_from(cfg: dict[str, Any], path: str = "config") -> CameraMount:
+    """The camera mount the config describes, every value checked."""
     m = cfg.get("mount", {})
-    t = tuple(float(v) for v in m.get("t_body_camera_m", (0.0, 0.0, 0.0)))
+    if not isinstance(m, dict):
+        raise ConfigError(f"{path}: [mount] must be a table")
+    t = _vector(path, "mount", "t_body_camera_m", m.get("t_body_camera_m", [0.0, 0.0, 0.0]), 3)
     if "q_body_camera_xyzw" in m:
-        return CameraMount(tuple(float(v) for v in m["q_body_camera_xyzw"]), t)  # type: ignore
-    R = axis_angle_matrix([0, 0, 1], math.radians(float(m.get("yaw_deg", 0.0)))) @ \
-        R_BODY_CAMERA_FORWARD @ axis_angle_matrix([1, 0, 0], math.radians(float(
-            m.get("tilt_deg", 0.0))))
+        if "tilt_deg" in m or "yaw_deg" in m:
+            raise ConfigError(f"{path}: [mount] give q_body_camera_xyzw or tilt_deg/yaw_deg, "
+                              "not both")
+        q = np.array(_vector(path, "mount", "q_body_camera_xyzw", m["q_body_camera_xyzw"], 4))
+        norm = float(np.linalg.norm(q))
+        if abs(norm - 1.0) > UNIT_QUATERNION_TOLERANCE:
+            raise ConfigError(f"{path}: [mount] q_body_camera_xyzw = {m['q_body_camera_xyzw']!r}"
+                              f" is not a unit quaternion (norm {norm:.4g})")
+        return CameraMount(tuple(float(v) for v in q / norm), t)  # type: ignore[arg-type]
+    tilt = _number(path, "mount", "tilt_deg", m.get("tilt_deg", 0.0))
+    yaw = _number(path, "mount", "yaw_deg", m.get("yaw_deg", 0.0))
+    R = axis_angle_matrix([0, 0, 1], math.radians(yaw)) @ \
+        R_BODY_CAMERA_FORWARD @ axis_angle_matrix([1, 0, 0], math.radians(tilt))
     return CameraMount(tuple(matrix_to_quat(R)), t)  # type: ignore[arg-type]
 
 
+def prior_from(cfg: dict[str, Any], path: str = "config") -> PriorConfig:
+    p = cfg.get("prior", {})
+    if not isinstance(p, dict):
+        raise ConfigError(f"{path}: [prior] must be a table")
+    values = {k: _number(path, "prior", k, v, positive=True) for k, v in p.items()}
+    return PriorConfig(**values)
+
+
+def min_free_bytes_from(cfg: dict[str, Any], path: str = "config") -> int:
+    r = cfg.get("recording", {})
+    if not isinstance(r, dict):
+        raise ConfigError(f"{path}: [recording] must be a table")
+    mb = _number(path, "recording", "min_free_mb", r.get("min_free_mb", 200), minimum=0.0)
+    return int(mb * 1e6)
+
+
+def check_out_dir(out: str) -> Path:
+    """The output folder, made if missing; refused unless a flight log can be written in it."""
+    path = Path(out)
+    if not out.strip():
+        raise WirescanError("--out: empty path")
+    if path.exists() and not path.is_dir():
+        raise WirescanError(f"--out {out}: exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise WirescanError(f"--out {out}: cannot create the folder: {exc.strerror}") from None
+    log_path = path / "flight.mcap"
+    if log_path.exists() and log_path.is_dir():
+        raise WirescanError(f"--out {out}: {log_path} is a folder")
+    try:
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        raise WirescanError(f"--out {out}: cannot write there: {exc.strerror}") from None
+    return path
+
+
+def _positive_seconds(name: str, value: float | None) -> None:
+    if value is not None and (not math.isfinite(value) or value <= 0):
+        raise WirescanError(f"{name} {value:g}: must be a finite number of seconds > 0")
+
+
 def run(args: argparse.Namespace) -> int:
+    # everything the user gave is checked before the link starts
     cfg = load_config(args.config)
+    path = args.config or "config"
     trigger = Trigger.parse(args.trigger)
+    _positive_seconds("--duration", args.duration)
+    _positive_seconds("--link-timeout", args.link_timeout)
+    mount = mount_from(cfg, path)
+    prior = prior_from(cfg, path)
+    min_free = min_free_bytes_from(cfg, path)
+    if not isinstance(cfg.get("camera", {}), dict):
+        raise ConfigError(f"{path}: [camera] must be a table")
     clock = SystemClock()
     if args.camera not in camera_names():
         raise WirescanError(f"no camera backend {args.camera!r}; available: "
                             f"{', '.join(camera_names())}")
     camera = make_camera(args.camera, cfg.get("camera", {}), clock)
     key = load_signing_key(args.signing_key) if args.signing_key else None
+    out = check_out_dir(args.out)
     link = VehicleLink(args.connect, clock=clock, signing_key=key).start()
-    prior = PriorConfig(**cfg.get("prior", {}))
-    session = CaptureSession(link, camera, Path(args.out), clock=clock, trigger=trigger,
-                             mount=mount_from(cfg), prior=prior,
-                             min_free_bytes=int(cfg.get("recording", {}).get("min_free_mb", 200)
-                                                * 1e6))
+    session = CaptureSession(link, camera, out, clock=clock, trigger=trigger, mount=mount,
+                             prior=prior, min_free_bytes=min_free)
 
     def stop(signum: int, frame: object) -> None:
         session.stop()
@@ -123,5 +217,8 @@ def run(args: argparse.Namespace) -> int:
     finally:
         done.set()
         link.stop()
-    print(f"\nrecorded {session.stats.photos} photo(s) to {Path(args.out) / 'flight.mcap'}")
+    print(f"\nrecorded {session.stats.photos} photo(s) to {out / 'flight.mcap'}")
+    if session.failure is not None:
+        raise CaptureFailed(f"capture stopped early: {session.failure} "
+                            f"({session.stats.dropped} photo(s) not recorded)")
     return 0

@@ -4,7 +4,11 @@ It announces itself (HEARTBEAT type MAV_TYPE_CAMERA, component
 MAV_COMP_ID_CAMERA, the vehicle's system id once seen), asks for the streams
 capture needs with MAV_CMD_SET_MESSAGE_INTERVAL and falls back when one is
 refused, keeps TIMESYNC going, and hands every received message to its
-listeners. It notices the link going silent and coming back and says so.
+listeners. It notices the link going silent and coming back and says so:
+silent means no valid message from the vehicle at all (garbage on the port,
+or a heartbeat eaten by it, is not silence). It counts the messages each
+source (system, component) lost by the gaps in their sequence numbers, and
+reports those losses and any step of the autopilot's clock as events.
 """
 
 from __future__ import annotations
@@ -31,8 +35,9 @@ STREAMS = (
     ("GPS_RAW_INT", None, 5.0),
     ("SYSTEM_TIME", None, 1.0),
 )
-LINK_TIMEOUT_S = 3.0
+LINK_TIMEOUT_S = 3.0  # three missed 1 Hz heartbeats, and nothing else heard either
 ACK_TIMEOUT_S = 1.0  # resend a SET_MESSAGE_INTERVAL not answered by then
+LOSS_REPORT_S = 5.0  # sequence losses are summed into one event at most this often
 
 
 @dataclass
@@ -43,6 +48,11 @@ class LinkStatus:
     losses: int = 0
     streams: dict[str, str] = field(default_factory=dict)  # message -> "ok"/"refused"/"asked"
     received: Counter = field(default_factory=Counter)
+    last_heard_host_ns: int = 0  # any valid message from the vehicle's system
+    # per (sysid, compid): messages received and lost (gaps in the MAVLink sequence)
+    source_received: Counter = field(default_factory=Counter)
+    source_lost: Counter = field(default_factory=Counter)
+    clock_jumps: int = 0
 
 
 class VehicleLink(MavlinkWorker):
@@ -66,6 +76,10 @@ class VehicleLink(MavlinkWorker):
         self._inflight: _Request | None = None
         self._quiet_until = 0.0
         self._send_lock = threading.Lock()
+        self._last_seq: dict[tuple[int, int], int] = {}
+        self._lost_reported: Counter = Counter()
+        self._received_reported: Counter = Counter()
+        self._next_loss_report = 0.0
 
     def add_listener(self, fn: Callable[[object, int], None]) -> None:
         self._listeners.append(fn)
@@ -116,7 +130,11 @@ class VehicleLink(MavlinkWorker):
                 next_ts = now + (0.2 if self.timesync.state().samples < 10 else 1.0)
             if now >= next_check:
                 self._check_link()
+                self._report_jumps()
                 next_check = now + 0.5
+            if now >= self._next_loss_report:
+                self.report_losses()
+                self._next_loss_report = now + LOSS_REPORT_S
             self._retry_streams()
             try:
                 msg = self.conn.recv_match(blocking=True, timeout=0.01)
@@ -146,23 +164,69 @@ class VehicleLink(MavlinkWorker):
         st = self.status
         if not st.connected:
             return
-        silent = (self.clock.now_ns() - st.last_heartbeat_host_ns) / 1e9
+        heard = max(st.last_heard_host_ns, st.last_heartbeat_host_ns)
+        silent = (self.clock.now_ns() - heard) / 1e9
         if silent > LINK_TIMEOUT_S:
             st.connected = False
             st.losses += 1
-            self._on_event("warning", f"link lost: no heartbeat from the vehicle for "
+            self._on_event("warning", f"link lost: nothing heard from the vehicle for "
                            f"{silent:.1f} s")
+
+    def _report_jumps(self) -> None:
+        jumps = self.timesync.jumps
+        while self.status.clock_jumps < len(jumps):
+            j = jumps[self.status.clock_jumps]
+            self.status.clock_jumps += 1
+            self._on_event("warning", f"clock jump: the autopilot's clock stepped by "
+                           f"{j.step_s:+.3f} s ({j.source}); time sync restarted")
+
+    def report_losses(self) -> None:
+        """One event for the messages lost since the last report, per source."""
+        st = self.status
+        parts = []
+        for src in sorted(st.source_lost):
+            lost = st.source_lost[src] - self._lost_reported[src]
+            got = st.source_received[src] - self._received_reported[src]
+            if lost > 0:
+                parts.append(f"{src[0]}/{src[1]}: {lost} of {lost + got} "
+                             f"({100 * lost / (lost + got):.1f}%)")
+            self._lost_reported[src] = st.source_lost[src]
+            self._received_reported[src] = st.source_received[src]
+        if parts:
+            self._on_event("warning", "MAVLink messages lost (sequence gaps), by "
+                           "system/component: " + ", ".join(parts))
+
+    def _count_sequence(self, msg: object) -> None:
+        src = (msg.get_srcSystem(), msg.get_srcComponent())  # type: ignore[attr-defined]
+        seq = msg.get_seq()  # type: ignore[attr-defined]
+        st = self.status
+        st.source_received[src] += 1
+        last = self._last_seq.get(src)
+        self._last_seq[src] = seq
+        if last is None:
+            return
+        gap = (seq - last - 1) % 256
+        # a gap of 255 is a duplicate or one message out of order, not 255 lost
+        if 0 < gap < 255:
+            st.source_lost[src] += gap
 
     def _handle(self, msg: object, host_ns: int) -> None:
         kind = msg.get_type()  # type: ignore[attr-defined]
         st = self.status
         st.received[kind] += 1
+        own = msg.get_srcComponent() == self.component and \
+            msg.get_srcSystem() == self.conn.mav.srcSystem  # type: ignore[attr-defined]
+        if not own:  # our own echo (through a router) is neither counted nor "heard"
+            self._count_sequence(msg)
+            if msg.get_srcSystem() == st.vehicle_sysid:  # type: ignore[attr-defined]
+                st.last_heard_host_ns = host_ns
         if kind == "HEARTBEAT" and msg.type != M.MAV_TYPE_GCS and \
                 msg.autopilot != M.MAV_AUTOPILOT_INVALID:  # type: ignore[attr-defined]
             st.last_heartbeat_host_ns = host_ns
             if st.vehicle_sysid is None:
                 st.vehicle_sysid = msg.get_srcSystem()  # type: ignore[attr-defined]
                 self._request_streams()
+            st.last_heard_host_ns = host_ns
             if not st.connected:
                 st.connected = True
                 if st.losses:

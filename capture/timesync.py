@@ -19,6 +19,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+# System time trusted as the host's (SYSTEM_TIME fallback): the host's NTP offset is
+# unknown to us; 0.1 s is a generous bound for a host synced once before take-off.
+SYSTEM_TIME_SIGMA_S = 0.1
+# A step of the arrival-time offset counts as a clock jump only when it is far beyond
+# what a link's delay varies by: 10x the median extra delay, and never under 0.5 s
+# (a telemetry radio's queue can hold a few hundred ms on a busy link).
+ARRIVAL_JUMP_MIN_S = 0.5
+
 
 @dataclass(frozen=True)
 class SyncState:
@@ -26,6 +34,14 @@ class SyncState:
     samples: int
     rtt_ms: float | None  # median round trip of the samples used
     drift_ppm: float
+    sigma_s: float = 0.0  # 1-sigma of a host<->boot mapping (see TimeSync.sigma_s)
+
+
+@dataclass(frozen=True)
+class ClockJump:
+    host_ns: int
+    step_s: float  # boot clock minus what the previous mapping predicted
+    source: str
 
 
 class TimeSync:
@@ -38,6 +54,7 @@ class TimeSync:
         self._arrival: deque[tuple[int, int]] = deque(maxlen=200)  # (host rx, boot)
         self._fit: tuple[float, float, int] | None = None  # boot = a + b * (host - h0)
         self._source = "none"
+        self.jumps: list[ClockJump] = []  # steps of the autopilot's clock, as detected
 
     # ------------------------------------------------------------------ samples
     def add_timesync(self, sent_host_ns: int, boot_ns: int, received_host_ns: int) -> None:
@@ -59,11 +76,30 @@ class TimeSync:
     def add_arrival(self, boot_ns: int, received_host_ns: int) -> None:
         """A timestamped telemetry message received at ``received_host_ns``."""
         with self._lock:
-            if self._arrival and boot_ns < self._arrival[-1][1] - 1_000_000_000:
-                self._arrival.clear()  # the autopilot rebooted or its clock jumped
+            if self._arrival and not self._ts:
+                step = self._arrival_step(received_host_ns, boot_ns)
+                if step is not None:  # the autopilot rebooted or its clock jumped
+                    self.jumps.append(ClockJump(received_host_ns, step, "arrival"))
+                    self._arrival.clear()
+            elif self._arrival and boot_ns < self._arrival[-1][1] - 1_000_000_000:
+                self._arrival.clear()
             self._arrival.append((received_host_ns, boot_ns))
             if not self._ts:
                 self._refit()
+
+    def _arrival_step(self, host_ns: int, boot_ns: int) -> float | None:
+        """The step (s) of the boot clock this sample shows against the current offset, if
+        it is a jump rather than delay: a message cannot arrive before it was sent, so a
+        sample earlier than the fit by more than the jitter, or later by far more, is one."""
+        data = np.array(self._arrival, dtype=np.float64)
+        excess = data[:, 0] - data[:, 1]
+        base = float(np.min(excess))
+        spread = float(np.median(excess - base))
+        step = base - (host_ns - boot_ns)  # > 0: the boot clock jumped forward
+        limit = max(ARRIVAL_JUMP_MIN_S, 10 * spread / 1e9) * 1e9
+        if step > limit or -step > limit + float(np.max(excess - base)):
+            return step / 1e9
+        return None
 
     def _refit(self) -> None:
         if not self._ts and self._arrival:
@@ -99,6 +135,8 @@ class TimeSync:
             last_host, last_boot, last_rtt = self._ts[-1]
             pred = a + b * (last_host - h0)
             if abs(pred - last_boot) > max(10 * last_rtt, 5e6):
+                self.jumps.append(ClockJump(int(last_host), (last_boot - pred) / 1e9,
+                                            "timesync"))
                 self._ts.clear()
                 self._ts.append((last_host, last_boot, last_rtt))
                 self._fit = (float(last_boot), 1.0, int(last_host))
@@ -122,8 +160,32 @@ class TimeSync:
             a, b, h0 = self._fit
         return int(h0 + (boot_ns - a) / b)
 
+    def sigma_s(self) -> float:
+        """1-sigma (s) of where an instant lands on the autopilot's timeline.
+
+        TIMESYNC: half the median round trip (the reply may have been made anywhere in
+        it). Arrival times: the median extra delay of the messages over the least
+        delayed one (the least delayed message is taken as undelayed; a link whose
+        delay varies that much may well delay its fastest message that much too).
+        SYSTEM_TIME: the host's own clock error, unknown here (SYSTEM_TIME_SIGMA_S).
+        """
+        with self._lock:
+            return self._sigma_locked()
+
+    def _sigma_locked(self) -> float:
+        if self._source == "timesync" and self._ts:
+            return float(np.median([s[2] for s in self._ts])) / 2e9
+        if self._source == "arrival" and self._arrival:
+            data = np.array(self._arrival, dtype=np.float64)
+            excess = data[:, 0] - data[:, 1]
+            return float(np.median(excess - excess.min())) / 1e9 + 1e-3
+        if self._source == "system_time":
+            return SYSTEM_TIME_SIGMA_S
+        return 0.0
+
     def state(self) -> SyncState:
         with self._lock:
             rtt = float(np.median([s[2] for s in self._ts]) / 1e6) if self._ts else None
             b = self._fit[1] if self._fit else 1.0
-            return SyncState(self._source, len(self._ts) or len(self._st), rtt, (b - 1) * 1e6)
+            return SyncState(self._source, len(self._ts) or len(self._st), rtt, (b - 1) * 1e6,
+                             self._sigma_locked())
