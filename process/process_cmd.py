@@ -11,6 +11,7 @@ from pathlib import Path
 
 from capture.errors import WirescanError
 
+from .importer.import_cmd import add_import_options, flight_log_for
 from .outputs import reconstruction_json, write_outputs
 from .reconstruct import SOLVERS, ProcessConfig, reconstruct
 from .report import write_report
@@ -23,7 +24,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Segment the wires in every photo, recover the cameras by "
                        "SfM, fit each wire into its vertical plane and a catenary, and write "
                        "reconstruction.json, wires.geojson, wires.las, wires.ply, report.html.")
-    p.add_argument("log", metavar="FLIGHT.mcap")
+    p.add_argument("log", metavar="FLIGHT.mcap|PHOTO_DIR",
+                   help="a flight log, or a folder of photos (imported into OUT/flight.mcap "
+                   "first, as `wirescan import` does)")
     p.add_argument("-o", "--out", required=True, metavar="OUT")
     p.add_argument("--solver", choices=SOLVERS, default="fast",
                    help="'fast' (default): sparse robust least squares with the pose priors; "
@@ -40,6 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--segmentation", choices=METHODS, default="default")
     p.add_argument("--sift-max-size", type=int, default=SfmConfig().max_image_size,
                    help="longest image side for SIFT extraction (px, default %(default)s)")
+    add_import_options(p)
     p.set_defaults(func=run)
 
 
@@ -63,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
     def progress(text: str) -> None:
         print(f"[{time.monotonic() - start:6.1f} s] {text}", file=sys.stderr, flush=True)
 
+    args.log = flight_log_for(args, out, progress)  # a photo folder: imported first
     rec = reconstruct(args.log, out / "work", cfg, progress)
     data = reconstruction_json(rec)
     write_outputs(out, rec)

@@ -25,7 +25,7 @@ from capture.pose_prior import (
     capture_record,
     gnss_sigmas,
 )
-from capture.rotations import R_BODY_CAMERA_FORWARD, R_ENU_NED, matrix_to_quat
+from capture.rotations import R_BODY_CAMERA_FORWARD, R_ENU_NED, matrix_to_quat, slerp
 
 from .attitude import R_enu_camera_from_gimbal
 from .dji_xmp import RTK_FIXED, RTK_FLOAT, DjiXmp
@@ -48,11 +48,12 @@ class PositionSigma:
 
 
 def position_sigma(meta: PhotoMeta, dji: DjiXmp | None) -> PositionSigma:
-    if dji is not None and dji.rtk_flag in (RTK_FIXED, RTK_FLOAT) and \
+    if dji is not None and dji.rtk_flag and \
             None not in (dji.rtk_std_lon_m, dji.rtk_std_lat_m, dji.rtk_std_hgt_m):
-        kind = "fixed" if dji.rtk_flag == RTK_FIXED else "float"
+        kind = {RTK_FIXED: "RTK fixed", RTK_FLOAT: "RTK float"}.get(int(dji.rtk_flag),
+                                                                   f"flag {dji.rtk_flag:g}")
         return PositionSigma((float(dji.rtk_std_lon_m), float(dji.rtk_std_lat_m),
-                              float(dji.rtk_std_hgt_m)), f"DJI RTK {kind} std")
+                              float(dji.rtk_std_hgt_m)), f"DJI RtkStd ({kind})")
     if meta.gps_h_error_m:
         h = float(meta.gps_h_error_m)
         return PositionSigma((h, h, VERTICAL_PER_HORIZONTAL * h), "EXIF GPSHPositioningError")
@@ -129,15 +130,18 @@ def record_from_log(seq: int, stamp_ns: int, log_ns: int, track: LogTrack,
     if event is not None:
         one = TelemetryBuffers(seconds=1e7)
         q = event.q_ned_body_xyzw
-        if q is None:
-            att = buffers.attitude_at(log_ns)
-            if att is None:
+        if q is None:  # the event has no attitude: the log's, slerped at the shutter
+            if not len(track.att_t_ns):
                 return None
-            q = tuple(matrix_to_quat(att[0]))
+            q = tuple(_slerp_at(track.att_t_ns, track.q_ned_body_xyzw, log_ns))
         one.add_attitude(int(log_ns), np.asarray(q, float), event.kind)
-        fix = buffers.position_at(log_ns)
-        sh, sv, ft = (fix[0].sigma_h_m, fix[0].sigma_v_m, fix[0].fix_type) if fix else \
-            (*gnss_sigmas(3, 0, 0), 3)
+        if len(track.pos_t_ns):  # the accuracy of the fixes around the shutter
+            i = min(int(np.searchsorted(track.pos_t_ns, log_ns)), len(track.pos_t_ns) - 1)
+            sh, sv, ft = (float(track.sigma_h_m[i]), float(track.sigma_v_m[i]),
+                          int(track.fix_type[i]))
+        else:
+            sh, sv = gnss_sigmas(3, 0, 0)
+            ft = 3
         one.set_accuracy(sh, sv, ft)
         one.add_position(int(log_ns), event.lat_deg, event.lon_deg, event.alt_m)
         extra.update(event=event.kind, event_index=event.index)
@@ -147,3 +151,11 @@ def record_from_log(seq: int, stamp_ns: int, log_ns: int, track: LogTrack,
     if rec is None or rec.extra.get("no_fix"):
         return None
     return rec
+
+
+def _slerp_at(t_ns: np.ndarray, q_xyzw: np.ndarray, at_ns: int) -> np.ndarray:
+    i = int(np.searchsorted(t_ns, at_ns))
+    if i <= 0 or i >= len(t_ns):
+        return q_xyzw[0 if i <= 0 else -1]
+    f = (at_ns - t_ns[i - 1]) / (t_ns[i] - t_ns[i - 1])
+    return slerp(q_xyzw[i - 1], q_xyzw[i], float(f))

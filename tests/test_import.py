@@ -1,0 +1,388 @@
+"""`wirescan import`: real photo folders, DJI XMP, tlog, DataFlash, ULog -> a flight log."""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+import struct
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from pymavlink import mavutil
+from pyulog import ULog
+
+from capture.cli import main
+from capture.flightlog import FlightLog
+from capture.geo import EnuFrame
+from capture.rotations import R_BODY_CAMERA_FORWARD, R_ENU_NED, euler_to_matrix, quat_to_matrix
+from process.importer.attitude import R_enu_camera_from_gimbal, gimbal_angles_deg
+from process.importer.dji_xmp import DjiXmp, dji_xmp_packet, parse_dji_xmp
+from process.importer.export import exif_bytes, with_metadata
+from process.importer.exif import read_photo_meta
+from process.importer.intrinsics import DIAGONAL_35MM_MM
+from process.importer.to_flightlog import ImportOptions, import_photos
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+LUND = DATA / "opensfm-lund" / "images"
+DJI = DATA / "dji-metadata"
+TLOG = DATA / "flightlogs" / "cuav-cmac-2016-arduplane.tlog"
+ULG = DATA / "flightlogs" / "px4-pyulog-sample-events.ulg"
+
+
+def _need(path: Path) -> None:
+    if not path.exists():
+        pytest.skip(f"{path} not present")
+
+
+def _jpeg(w: int = 64, h: int = 48, seed: int = 0) -> bytes:
+    img = np.random.default_rng(seed).integers(0, 255, (h, w, 3), dtype=np.uint8)
+    return cv2.imencode(".jpg", img)[1].tobytes()
+
+
+def _camera_toml(tmp: Path, w: int = 64, h: int = 48, extra: str = "") -> Path:
+    p = tmp / "camera.toml"
+    p.write_text(f"[camera]\nwidth = {w}\nheight = {h}\nfocal_px = 50.0\n{extra}")
+    return p
+
+
+# ----------------------------------------------------------------------------- lund (real)
+def test_lund_folder_imports_every_photo_placed(tmp_path):
+    _need(LUND)
+    out = tmp_path / "lund.mcap"
+    res = import_photos([LUND], out)
+    assert (res.total, res.written, res.placed) == (29, 29, 29)
+    assert res.lines == []
+    log = FlightLog.open(out)
+    assert len(log.photos) == 29
+    frame = EnuFrame(log.origin.lat_deg, log.origin.lon_deg, log.origin.alt_m)
+    for ref in log.iter_photos():
+        rec = ref.capture
+        assert rec is not None
+        meta = read_photo_meta(LUND / rec.extra["file"])
+        # the position is the photo's own EXIF GPS, its sigma its GPSDOP x 1.5 m
+        assert np.allclose(rec.position_enu_m, frame.to_enu(meta.lat_deg, meta.lon_deg,
+                                                            meta.alt_m), atol=1e-6)
+        assert rec.position_sigma_m[0] == pytest.approx(meta.gps_dop * 1.5)
+        assert rec.extra["no_attitude"] and rec.gravity_camera is None
+    # sigmas follow the data: lund's DOPs differ from photo to photo
+    assert len({r.capture.position_sigma_m[0] for r in log.iter_photos()}) > 1
+    # intrinsics from the 35 mm equivalent (35 mm on the 43.27 mm diagonal)
+    assert log.calibration.fx == pytest.approx(35 * math.hypot(1024, 768) / DIAGONAL_35MM_MM)
+
+
+@pytest.mark.slow
+def test_process_on_lund_folder_ends_in_one_line_and_nonzero(tmp_path, capfd):
+    """The photo folder goes through import into OUT/flight.mcap, then process; lund shows
+    no power line, so the run ends with one line saying so and a non-zero exit."""
+    _need(LUND)
+    rc = main(["process", str(LUND), "-o", str(tmp_path / "out")])
+    err = capfd.readouterr().err
+    assert (tmp_path / "out" / "flight.mcap").exists()
+    assert rc != 0
+    last = [ln for ln in err.splitlines() if ln.startswith("wirescan: error")]
+    assert len(last) == 1 and "no wire" in last[0], err[-2000:]
+    assert "Traceback" not in err
+
+
+# ----------------------------------------------------------------------------- DJI (real)
+def test_dji_samples_import_with_their_xmp_angles(tmp_path):
+    _need(DJI)
+    out = tmp_path / "dji.mcap"
+    res = import_photos([DJI], out)
+    assert res.placed == 2
+    log = FlightLog.open(out)
+    by_file = {r.capture.extra["file"]: r.capture for r in log.iter_photos()}
+    expect = {
+        "Area2_metadata-only.JPG": dict(gimbal_yaw_deg=-91.71, gimbal_pitch_deg=-54.80,
+                                        gimbal_roll_deg=0.0, flight_yaw_deg=-94.40,
+                                        flight_pitch_deg=-0.10, flight_roll_deg=0.0,
+                                        relative_altitude_m=0.70),
+        "DJI_0001_metadata-only.JPG": dict(gimbal_yaw_deg=-137.60, gimbal_pitch_deg=-0.11,
+                                           gimbal_roll_deg=0.0, flight_yaw_deg=-115.60,
+                                           flight_pitch_deg=0.0, flight_roll_deg=0.30,
+                                           relative_altitude_m=7.60),
+    }
+    abs_alt = {"Area2_metadata-only.JPG": 1779.27, "DJI_0001_metadata-only.JPG": 1850.44}
+    for name, values in expect.items():
+        rec = by_file[name]
+        for key, v in values.items():
+            assert rec.extra[key] == pytest.approx(v), (name, key)
+        assert parse_dji_xmp(read_photo_meta(DJI / name).xmp).absolute_altitude_m == \
+            pytest.approx(abs_alt[name])
+        # the camera frame from the gimbal angles: optical axis pitch and heading
+        R = quat_to_matrix(rec.q_enu_camera_xyzw)
+        axis = R[:, 2]
+        pitch = math.degrees(math.asin(axis[2]))
+        heading = math.degrees(math.atan2(axis[0], axis[1]))  # clockwise from north
+        assert pitch == pytest.approx(values["gimbal_pitch_deg"], abs=1e-6)
+        assert heading == pytest.approx(values["gimbal_yaw_deg"], abs=1e-6)
+        assert R[2, 0] == pytest.approx(0.0, abs=1e-9)  # roll 0: the image x axis is level
+        assert np.allclose(rec.gravity_camera, R.T @ [0, 0, -1])
+    # EXIF GPS altitude of DJI_0001 minus its RelativeAltitude: the take-off point
+    first = by_file["DJI_0001_metadata-only.JPG"]
+    assert log.origin.alt_m in (pytest.approx(1850.436 - 7.60), pytest.approx(1779.267 - 0.70))
+    # 4.49 mm, 24 mm equivalent: intrinsics from the 35 mm equivalent on the diagonal
+    assert log.calibration.fx == pytest.approx(24 * 2500 / DIAGONAL_35MM_MM)
+    assert first.position_sigma_m[0] > 0
+
+
+def test_gimbal_pitch_minus_90_looks_straight_down():
+    for yaw in (-170.0, -91.71, 0.0, 45.0, 120.0):
+        R = R_enu_camera_from_gimbal(yaw, -90.0, 0.0)
+        assert np.allclose(R[:, 2], [0, 0, -1], atol=1e-12)
+        assert np.allclose(gimbal_angles_deg(R_enu_camera_from_gimbal(yaw, -30, 5)),
+                           (yaw, -30, 5), atol=1e-9)
+    # level, facing north: the image's x axis points east, its y axis down
+    R = R_enu_camera_from_gimbal(0.0, 0.0, 0.0)
+    assert np.allclose(R, [[1, 0, 0], [0, 0, 1], [0, -1, 0]], atol=1e-12)
+
+
+def test_dji_style_nadir_photo_with_rtk_imports_its_sigmas_and_frame(tmp_path):
+    """A photo written as a DJI RTK drone writes it (EXIF by piexif, XMP in DJI's form):
+    RTK std and DewarpData are read, gimbal pitch -90 gives the optical axis -z in enu."""
+    x = DjiXmp(gimbal_yaw_deg=33.0, gimbal_pitch_deg=-90.0, gimbal_roll_deg=0.0,
+               flight_yaw_deg=33.0, flight_pitch_deg=-2.0, flight_roll_deg=1.0,
+               relative_altitude_m=40.0, absolute_altitude_m=140.0, rtk_flag=50,
+               rtk_std_lon_m=0.011, rtk_std_lat_m=0.012, rtk_std_hgt_m=0.025,
+               dewarp=(52.0, 51.0, 1.5, -2.0, -0.1, 0.01, 0.001, -0.002, 0.0))
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    t0 = 1_780_000_000_000_000_000
+    for i in range(3):
+        exif = exif_bytes(stamp_ns=t0 + i * 2_000_000_000, lat_deg=46.5 + i * 1e-5,
+                          lon_deg=6.6, alt_m=140.0, h_error_m=None, focal_mm=4.0,
+                          px_per_mm=12.0, width=64, height=48, make="DJI", model="FC6310R")
+        data = with_metadata(_jpeg(seed=i), exif, dji_xmp_packet(x))
+        (folder / f"DJI_{i:04d}.JPG").write_bytes(data)
+    out = tmp_path / "f.mcap"
+    res = import_photos([folder], out)
+    assert res.placed == 3 and res.calibration_source == "DJI DewarpData"
+    log = FlightLog.open(out)
+    cal = log.calibration
+    assert (cal.fx, cal.fy, cal.cx, cal.cy) == pytest.approx((52.0, 51.0, 31.5 + 1.5,
+                                                             23.5 - 2.0))
+    assert cal.D == pytest.approx((-0.1, 0.01, 0.001, -0.002, 0.0))
+    for ref in log.iter_photos():
+        rec = ref.capture
+        assert rec.position_sigma_m == pytest.approx((0.011, 0.012, 0.025))
+        R = quat_to_matrix(rec.q_enu_camera_xyzw)
+        assert np.allclose(R[:, 2], [0, 0, -1], atol=1e-9)
+        assert rec.stamp_ns == t0 + ref.seq * 2_000_000_000  # SubSec + OffsetTime read
+    # the mount: the gimbal relative to the aircraft's own angles
+    R_ned_body = euler_to_matrix(*np.radians([1.0, -2.0, 33.0]))
+    R_body_camera = R_ned_body.T @ R_ENU_NED @ R_enu_camera_from_gimbal(33.0, -90.0, 0.0)
+    assert np.allclose(quat_to_matrix(log.camera_mount.q_body_camera_xyzw), R_body_camera,
+                       atol=1e-9)
+
+
+def test_exif_positioning_error_is_the_sigma_and_bad_files_are_one_line(tmp_path):
+    folder = tmp_path / "p"
+    folder.mkdir()
+    for i, err in enumerate((0.8, 2.5)):
+        exif = exif_bytes(stamp_ns=1_780_000_000_000_000_000 + i * 10 ** 9, lat_deg=-33.9,
+                          lon_deg=151.2, alt_m=60.0, h_error_m=err, focal_mm=4.0,
+                          px_per_mm=12.0, width=64, height=48)
+        (folder / f"a{i}.jpg").write_bytes(with_metadata(_jpeg(seed=i), exif, None))
+    (folder / "broken.jpg").write_bytes(b"not a jpeg at all")
+    nogps = folder / "nogps.jpg"
+    nogps.write_bytes(_jpeg(seed=9))
+    res = import_photos([folder], tmp_path / "f.mcap", ImportOptions(
+        camera_toml=_camera_toml(tmp_path)))
+    assert res.total == 4 and res.written == 3 and res.placed == 2
+    assert len(res.lines) == 2
+    assert any("broken.jpg" in ln and "left out" in ln for ln in res.lines)
+    assert any("nogps.jpg" in ln and "cannot place" in ln for ln in res.lines)
+    log = FlightLog.open(tmp_path / "f.mcap")
+    sig = sorted(r.capture.position_sigma_m for r in log.iter_photos() if r.capture)
+    assert sig == [pytest.approx((0.8, 0.8, 1.2)), pytest.approx((2.5, 2.5, 3.75))]
+
+
+def test_no_focal_length_is_one_line_exit_2(tmp_path, capfd):
+    (tmp_path / "x.jpg").write_bytes(_jpeg())
+    rc = main(["import", str(tmp_path / "x.jpg"), "-o", str(tmp_path / "f.mcap")])
+    err = capfd.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--camera" in err[0]
+
+
+# ----------------------------------------------------------------------------- tlog (real)
+def _tlog_samples():
+    conn = mavutil.mavlink_connection(str(TLOG))
+    pos, att = [], []
+    while True:
+        m = conn.recv_match(type=["GLOBAL_POSITION_INT", "ATTITUDE"])
+        if m is None:
+            break
+        if m.get_type() == "GLOBAL_POSITION_INT" and m.lat != 0:
+            pos.append((m._timestamp, m.lat / 1e7, m.lon / 1e7, m.alt / 1e3))
+        elif m.get_type() == "ATTITUDE":
+            att.append((m._timestamp, m.roll, m.pitch, m.yaw))
+    return np.array(pos), np.array(att)
+
+
+def test_tlog_and_photos_timed_by_name(tmp_path):
+    """18 photos named by their UTC time (as cuav names them) over the real ArduPlane tlog:
+    each prior is GLOBAL_POSITION_INT and ATTITUDE interpolated at the photo's time (this
+    tlog was recorded from a replay, so its receipt times are the clock). One photo taken
+    after the log ends cannot be placed; the others go on."""
+    _need(TLOG)
+    pos, att = _tlog_samples()
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    times = np.linspace(pos[0, 0] + 5, pos[-1, 0] - 5, 18)
+    times = np.r_[times, pos[-1, 0] + 60.0]
+    for i, t in enumerate(times):
+        stamp = dt.datetime.fromtimestamp(t, dt.UTC)
+        name = stamp.strftime("raw%Y%m%d%H%M%S") + f"{stamp.microsecond // 1000:03d}Z.jpg"
+        (folder / name).write_bytes(_jpeg(seed=i))
+    toml = _camera_toml(tmp_path, extra="[mount]\ntilt_deg = -90\n")
+    res = import_photos([folder], tmp_path / "f.mcap",
+                        ImportOptions(log=TLOG, time_offset_s=0.0, camera_toml=toml))
+    assert res.total == 19 and res.placed == 18
+    assert len(res.lines) == 1 and "after the log" in res.lines[0]
+    log = FlightLog.open(tmp_path / "f.mcap")
+    recs = [r.capture for r in log.iter_photos() if r.capture is not None]
+    assert len(recs) == 18
+    ms = (times[:18] * 1000).astype(np.int64) / 1000.0  # the names keep milliseconds
+    for rec, t in zip(recs, ms):
+        assert rec.stamp_ns == pytest.approx(t * 1e9, abs=2000)
+        assert rec.lat_deg == pytest.approx(np.interp(t, pos[:, 0], pos[:, 1]), abs=2e-7)
+        assert rec.lon_deg == pytest.approx(np.interp(t, pos[:, 0], pos[:, 2]), abs=2e-7)
+        assert rec.alt_m == pytest.approx(np.interp(t, pos[:, 0], pos[:, 3]), abs=2e-3)
+        # attitude: the two ATTITUDE samples around t, slerped; camera tilted 90 deg down
+        j = int(np.searchsorted(att[:, 0], t))
+        f = (t - att[j - 1, 0]) / (att[j, 0] - att[j - 1, 0])
+        Ra, Rb = (euler_to_matrix(*att[k, 1:]) for k in (j - 1, j))
+        from scipy.spatial.transform import Rotation, Slerp
+        R_ned_body = Slerp([0, 1], Rotation.from_matrix([Ra, Rb]))(f).as_matrix()
+        R_cam = R_BODY_CAMERA_FORWARD @ np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0.0]])
+        expect = R_ENU_NED @ R_ned_body @ R_cam
+        got = quat_to_matrix(rec.q_enu_camera_xyzw)
+        angle = math.degrees(math.acos(np.clip((np.trace(expect.T @ got) - 1) / 2, -1, 1)))
+        assert angle < 1e-3
+        assert rec.position_sigma_m[0] > 0  # from GPS_RAW_INT's eph
+
+
+# ----------------------------------------------------------------------------- DataFlash
+def _dataflash(path: Path, gps: list, att: list, cam: list) -> None:
+    """A minimal ArduPilot DataFlash log: FMT records, then GPS, ATT and CAM messages in
+    ArduPilot's own formats (AP_Logger LogStructure.h)."""
+    formats = {
+        "GPS": (130, "QBBIHBcLLeffffB",
+                "TimeUS,I,Status,GMS,GWk,NSats,HDop,Lat,Lng,Alt,Spd,GCrs,VZ,Yaw,U"),
+        "ATT": (131, "QccccCCCCB",
+                "TimeUS,DesRoll,Roll,DesPitch,Pitch,DesYaw,Yaw,ErrRP,ErrYaw,AEKF"),
+        "CAM": (132, "QBHIHLLeeeccC", "TimeUS,I,Img,GPSTime,GPSWeek,Lat,Lng,Alt,RelAlt,"
+                "GPSAlt,R,P,Y"),
+    }
+    to_struct = {"Q": "Q", "B": "B", "I": "I", "H": "H", "c": "h", "C": "H", "L": "i",
+                 "e": "i", "f": "f"}
+    out = bytearray()
+
+    def record(mtype: int, fmt: str, values) -> bytes:
+        return bytes([0xA3, 0x95, mtype]) + struct.pack("<" + "".join(to_struct[c]
+                                                                     for c in fmt), *values)
+
+    for name, (mtype, fmt, cols) in formats.items():
+        length = 3 + struct.calcsize("<" + "".join(to_struct[c] for c in fmt))
+        out += bytes([0xA3, 0x95, 0x80]) + struct.pack(
+            "<BB4s16s64s", mtype, length, name.encode(), fmt.encode(), cols.encode())
+    rows = [(r[0], "GPS", r) for r in gps] + [(r[0], "ATT", r) for r in att] + \
+        [(r[0], "CAM", r) for r in cam]
+    for _, name, values in sorted(rows, key=lambda r: r[0]):
+        mtype, fmt, _ = formats[name]
+        out += record(mtype, fmt, values)
+    path.write_bytes(bytes(out))
+
+
+GPS_EPOCH = dt.datetime(1980, 1, 6, tzinfo=dt.UTC)
+LEAP_S = 18  # GPS - UTC since 2017 (pymavlink's DFReader subtracts the same)
+
+
+def test_dataflash_cam_messages_give_the_priors(tmp_path):
+    """A .bin with FMT, GPS, ATT and CAM (read back by pymavlink's DFReader): 5 photos whose
+    camera clock runs 3.2 s behind pair with the 5 CAM messages in order; each prior is the
+    CAM position and attitude at the shutter, stamped on the log's UNIX time."""
+    week, gms0 = 2400, 100_000_000  # GPS week 2400 (2026), 27:46:40 into it
+    lat0, lon0 = -35.3632621, 149.1652374
+    gps, att, cam = [], [], []
+    for k in range(200):  # 10 Hz for 20 s
+        us = 10_000_000 + k * 100_000
+        gps.append((us, 0, 6 if k > 5 else 3, gms0 + k * 100, week, 14, 70,
+                    int((lat0 + k * 1e-6) * 1e7), int(lon0 * 1e7), 58400 + k, 0, 0, 0, 0, 1))
+        att.append((us, 0, 100 + k, 0, -50, 0, 9000 + k * 10, 0, 0, 0))
+    shutters_us = [12_000_000 + i * 3_000_000 for i in range(5)]
+    for i, us in enumerate(shutters_us):
+        cam.append((us, 0, i + 1, gms0 + (us - 10_000_000) // 1000, week,
+                    int((lat0 + i * 3e-5) * 1e7), int((lon0 + 1e-5) * 1e7), 60000 + i * 50,
+                    2000, 60010, 150 - i * 20, -300, 4500 + i * 100))
+    binlog = tmp_path / "00000042.BIN"
+    _dataflash(binlog, gps, att, cam)
+
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    unix = [(GPS_EPOCH + dt.timedelta(weeks=week, milliseconds=gms0 + (us - 10_000_000)
+                                      / 1000) - dt.timedelta(seconds=LEAP_S)).timestamp()
+            for us in shutters_us]
+    for i, t in enumerate(unix):
+        exif = exif_bytes(stamp_ns=int((t - 3.2) * 1e9), lat_deg=0.0, lon_deg=0.0,
+                          alt_m=0.0, h_error_m=None, focal_mm=4.0, px_per_mm=12.0, width=64,
+                          height=48)
+        (folder / f"IMG_{i:04d}.jpg").write_bytes(with_metadata(_jpeg(seed=i), exif, None))
+    res = import_photos([folder], tmp_path / "f.mcap", ImportOptions(log=binlog))
+    assert res.placed == 5, res.lines
+    assert "+3.200 s" in res.clock and "paired in order" in res.clock
+    log = FlightLog.open(tmp_path / "f.mcap")
+    frame = EnuFrame(log.origin.lat_deg, log.origin.lon_deg, log.origin.alt_m)
+    for ref, row, t in zip(log.iter_photos(), cam, unix):
+        rec = ref.capture
+        assert rec.stamp_ns == pytest.approx(t * 1e9, abs=2e6)
+        assert (rec.lat_deg, rec.lon_deg) == pytest.approx((row[5] / 1e7, row[6] / 1e7),
+                                                           abs=1e-9)
+        assert rec.alt_m == pytest.approx(row[7] / 100, abs=1e-6)
+        assert np.allclose(rec.position_enu_m, frame.to_enu(row[5] / 1e7, row[6] / 1e7,
+                                                            row[7] / 100), atol=1e-6)
+        R_ned_body = euler_to_matrix(*np.radians([row[10] / 100, row[11] / 100,
+                                                  row[12] / 100]))
+        got = quat_to_matrix(rec.q_enu_camera_xyzw)
+        assert np.allclose(got, R_ENU_NED @ R_ned_body @ R_BODY_CAMERA_FORWARD, atol=1e-9)
+        assert rec.extra["event"] == "CAM" and rec.extra["event_index"] == ref.seq + 1
+        # GPS status 6 (RTK fixed) with HDop 0.7: capture's RTK range error x HDOP
+        assert rec.position_sigma_m[0] == pytest.approx(0.7 * 0.02)
+
+
+# ----------------------------------------------------------------------------- ULog (real)
+def test_ulog_positions_interpolated_at_photo_times(tmp_path):
+    """The real PX4 sample has no camera_capture: photos timed by name are placed on its
+    vehicle_global_position, interpolated, with its eph/epv as the sigmas."""
+    _need(ULG)
+    u = ULog(str(ULG), message_name_filter_list=["vehicle_global_position",
+                                                 "vehicle_gps_position"])
+    gp = u.get_dataset("vehicle_global_position").data
+    g = u.get_dataset("vehicle_gps_position").data
+    ok = g["time_utc_usec"] > 0
+    off = np.median(g["time_utc_usec"][ok].astype(float) - g["timestamp"][ok])
+    t_s = (gp["timestamp"] + off) / 1e6
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    times = np.linspace(t_s[3] + 0.013, t_s[-3] - 0.017, 6)  # between fixes
+    for i, t in enumerate(times):
+        stamp = dt.datetime.fromtimestamp(t, dt.UTC)
+        (folder / (stamp.strftime("IMG_%Y%m%d_%H%M%S_") + f"{stamp.microsecond:06d}.jpg")
+         ).write_bytes(_jpeg(seed=i))
+    res = import_photos([folder], tmp_path / "f.mcap",
+                        ImportOptions(log=ULG, time_offset_s=0.0,
+                                      camera_toml=_camera_toml(tmp_path)))
+    assert res.placed == 6, res.lines
+    log = FlightLog.open(tmp_path / "f.mcap")
+    for ref, t in zip(log.iter_photos(), times):
+        rec = ref.capture
+        assert rec.lat_deg == pytest.approx(np.interp(t, t_s, gp["lat"]), abs=1e-8)
+        assert rec.lon_deg == pytest.approx(np.interp(t, t_s, gp["lon"]), abs=1e-8)
+        assert rec.alt_m == pytest.approx(np.interp(t, t_s, gp["alt"]), abs=1e-3)
+        j = int(np.searchsorted(t_s, t))
+        # the worse of the two fixes' eph, plus what capture's interpolation adds (the
+        # track's bend between fixes: centimetres at this walking pace)
+        worse = max(gp["eph"][j - 1], gp["eph"][j])
+        assert worse - 1e-9 <= rec.position_sigma_m[0] <= worse + 0.1
