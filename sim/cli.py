@@ -7,7 +7,36 @@ import sys
 import time
 from pathlib import Path
 
-from .scene import builtin_scenes, load_scene
+from .scene import Scene, SceneError, builtin_scenes, cap_megapixels, load_scene
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a number > 0")
+    return value
+
+
+def _scene_args(p: argparse.ArgumentParser) -> None:
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--scene", help="built-in scene name or a .toml/.json file")
+    which.add_argument("--random", type=int, metavar="SEED",
+                       help="a scene drawn from the family (see sim scenes --describe-random)")
+    p.add_argument("--max-megapixels", type=_positive, default=None, metavar="MP",
+                   help="scale the photos down (same field of view) to at most this size")
+
+
+def _scene(args: argparse.Namespace) -> Scene:
+    if args.random is not None:
+        from .random_scene import random_scene
+
+        scene = random_scene(args.random)
+    else:
+        scene = load_scene(args.scene)
+    return cap_megapixels(scene, args.max_megapixels)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -17,12 +46,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
     scenes = simsub.add_parser("scenes", help="list the built-in scenes")
+    scenes.add_argument("--describe-random", action="store_true",
+                        help="print the distributions that --random SEED draws from")
     scenes.set_defaults(func=run_scenes)
 
     world = simsub.add_parser("world", help="write a flight log straight from a scene",
                               description="Render a scene's survey and write DIR/flight.mcap "
                               "(noisy priors, per the flight-log contract) and DIR/truth.json.")
-    world.add_argument("--scene", required=True, help="built-in scene name or a .toml/.json file")
+    _scene_args(world)
     world.add_argument("--out", required=True, metavar="DIR")
     world.add_argument("--seed", type=int, default=None, help="override the scene's seed")
     world.set_defaults(func=run_world)
@@ -31,9 +62,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                            description="Fly a scene with the emulated autopilot and simulated "
                            "camera over real UDP, capture in the loop; writes DIR/flight.mcap "
                            "and DIR/truth.json.")
-    fl.add_argument("--scene", required=True)
+    _scene_args(fl)
     fl.add_argument("--out", required=True, metavar="DIR")
-    fl.add_argument("--speed", type=float, default=1.0, help="faster than real time")
+    fl.add_argument("--speed", type=_positive, default=1.0, help="faster than real time")
     fl.set_defaults(func=run_fly)
 
     rep = simsub.add_parser("replay", help="play a .tlog or flight log as a live vehicle",
@@ -42,7 +73,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     rep.add_argument("file", metavar="FILE", help="a MAVLink .tlog or a wirescan flight log")
     rep.add_argument("--connect", required=True, metavar="URI",
                      help="where to send, e.g. udpout:127.0.0.1:14550")
-    rep.add_argument("--speed", type=float, default=1.0, help="1 = recorded speed")
+    rep.add_argument("--speed", type=_positive, default=1.0, help="1 = recorded speed")
     rep.add_argument("--start", type=float, default=0.0,
                      help="begin this many seconds into the recording")
     rep.add_argument("--duration", type=float, default=None,
@@ -57,13 +88,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     ap.add_argument("--scene", required=True)
     ap.add_argument("--connect", required=True, metavar="URI",
                     help="e.g. udpout:127.0.0.1:14550 or tcpin:127.0.0.1:5760")
-    ap.add_argument("--speed", type=float, default=1.0, help="faster than real time")
+    ap.add_argument("--speed", type=_positive, default=1.0, help="faster than real time")
     ap.add_argument("--loop", action="store_true", help="fly the survey again and again")
     ap.add_argument("--duration", type=float, default=None, help="stop after this many s")
     ap.set_defaults(func=run_autopilot)
 
 
 def run_scenes(args: argparse.Namespace) -> int:
+    if args.describe_random:
+        from .random_scene import describe_family
+
+        print(describe_family())
+        return 0
     for name, path in builtin_scenes().items():
         scene = load_scene(path)
         s, c = scene.survey, scene.camera
@@ -75,15 +111,29 @@ def run_scenes(args: argparse.Namespace) -> int:
 def run_world(args: argparse.Namespace) -> int:
     from .world_flight import simulate_world_flight
 
-    scene = load_scene(args.scene)
+    if args.random is not None and args.seed is not None:
+        raise SceneError("--seed overrides a scene's seed; --random SEED is the seed already")
+    scene = _scene(args)
     start = time.monotonic()
 
     def progress(text: str) -> None:
         print(f"[{time.monotonic() - start:6.1f} s] {text}", file=sys.stderr, flush=True)
 
-    log, truth = simulate_world_flight(scene, Path(args.out), seed=args.seed, progress=progress)
+    log, truth = simulate_world_flight(scene, _out_dir(args.out), seed=args.seed,
+                                       progress=progress)
     print(f"flight log: {log}\ntruth:      {truth}")
     return 0
+
+
+def _out_dir(text: str) -> Path:
+    out = Path(text)
+    if out.exists() and not out.is_dir():
+        raise SceneError(f"--out {out}: a file, not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SceneError(f"--out {out}: cannot create it: {exc.strerror}") from None
+    return out
 
 
 def run_replay(args: argparse.Namespace) -> int:
@@ -136,7 +186,6 @@ def run_fly(args: argparse.Namespace) -> int:
     def progress(text: str) -> None:
         print(f"[{time.monotonic() - start:6.1f} s] {text}", file=sys.stderr, flush=True)
 
-    log, truth = fly(load_scene(args.scene), Path(args.out), speed=args.speed,
-                     progress=progress)
+    log, truth = fly(_scene(args), _out_dir(args.out), speed=args.speed, progress=progress)
     print(f"flight log: {log}\ntruth:      {truth}")
     return 0

@@ -19,7 +19,8 @@ import numpy as np
 from process.camera_model import CameraModel, Pose
 
 from .sampling import sample
-from .world import World
+from .scene import LightSpec
+from .world import World, sun_vector
 
 SKY_ZENITH = np.array([200, 150, 95], np.float32)  # BGR
 SKY_HORIZON = np.array([235, 220, 205], np.float32)
@@ -29,6 +30,8 @@ SUN = np.array([0.4, -0.5, 0.77]) / np.linalg.norm([0.4, -0.5, 0.77])
 CLOUD_ALTITUDE_M = 1500.0
 CLOUD_TEXEL_M = 12.0
 MIN_WIRE_PX = 1.5
+OVERCAST_ZENITH = np.array([175, 172, 168], np.float32)
+OVERCAST_HORIZON = np.array([215, 213, 210], np.float32)
 NEAR_M = 0.3
 
 
@@ -50,6 +53,11 @@ class Renderer:
         hy = cv2.Sobel(world.terrain.heights, cv2.CV_32F, 0, 1, ksize=3) / (
             8 * world.terrain.spacing_m)
         self._grad = (hx, hy)
+        light = world.scene.light
+        self.light = light
+        self.sun = SUN if light == LightSpec() else sun_vector(light)
+        # haze over objects and wires too (the built-in scenes were tuned without it)
+        self._fog_objects = light != LightSpec()
 
     # ------------------------------------------------------------------ canvas
     def _canvas_setup(self) -> None:
@@ -96,19 +104,45 @@ class Renderer:
         if not hit.all():
             canvas[~hit] = self._sky(pose, d, ~hit)
         self._draw_objects(canvas, pose, objects, wires)
+        if self.light.glare > 0:
+            self._glare(canvas, d)
         out = np.clip(canvas, 0, 255).astype(np.uint8)
         if self._maps is not None:
             out = cv2.remap(out, self._maps[0], self._maps[1], cv2.INTER_LINEAR,
                             borderMode=cv2.BORDER_REPLICATE)
         return out
 
+    def _glare(self, canvas: np.ndarray, d: list[np.ndarray]) -> None:
+        """Veiling glare towards the sun (backlight): light scattered in the lens lifts the
+        dark parts of the photo, most near the sun's direction."""
+        s = self.sun
+        cos = (d[0] * s[0] + d[1] * s[1] + d[2] * s[2]) / np.sqrt(d[0] ** 2 + d[1] ** 2
+                                                                   + d[2] ** 2)
+        veil = self.light.glare * (0.25 * np.exp(-(1 - cos) / 0.15)
+                                   + 0.6 * np.exp(-(1 - cos) / 0.02))
+        canvas += veil[:, :, None] * (255 - canvas)
+
+    def _fog(self, dist_m: float) -> float:
+        return (1 - math.exp(-dist_m / self.light.haze_visibility_m)) if self._fog_objects \
+            else 0.0
+
     # ------------------------------------------------------------------ sky
     def _sky(self, pose: Pose, d: list[np.ndarray], sky: np.ndarray) -> np.ndarray:
         """Colours (N, 3) of the pixels ``sky`` (a mask): gradient and clouds."""
         dx, dy, dz = d[0][sky], d[1][sky], d[2][sky]
-        el = np.clip(dz / np.sqrt(dx * dx + dy * dy + dz * dz), -1, 1)
+        norm = np.sqrt(dx * dx + dy * dy + dz * dz)
+        el = np.clip(dz / norm, -1, 1)
         k = np.sqrt(np.clip(el, 0, 1))[:, None]
-        out = SKY_HORIZON * (1 - k) + SKY_ZENITH * k
+        if self.light.sky == "overcast":
+            out = OVERCAST_HORIZON * (1 - k) + OVERCAST_ZENITH * k
+        else:
+            out = SKY_HORIZON * (1 - k) + SKY_ZENITH * k
+        if self.light.sun_glow > 0:
+            s = self.sun
+            cos = (dx * s[0] + dy * s[1] + dz * s[2]) / norm
+            glow = self.light.sun_glow * (255 * np.exp(-(1 - cos) / 0.0015)
+                                          + 60 * np.exp(-(1 - cos) / 0.05))
+            out = out + glow[:, None] * np.array([0.85, 0.95, 1.0])
         amount = self.world.scene.terrain.clouds
         up = dz > 1e-3
         if amount > 0 and up.any():
@@ -200,7 +234,7 @@ class Renderer:
             color = flat * (1 - k[:, None]) + color * k[:, None]
             detail = 1 + (detail - 1) * k
         color = color * detail[:, None]
-        fog = (1 - np.exp(-dist / 4000.0))[:, None]
+        fog = (1 - np.exp(-dist / self.light.haze_visibility_m))[:, None]
         return color * (1 - fog) + HAZE * fog
 
     def _detail(self, px: np.ndarray, py: np.ndarray, footprint: np.ndarray) -> np.ndarray:
@@ -278,7 +312,8 @@ class Renderer:
             mask = cv2.warpPerspective(np.full((th, tw), 255, np.uint8), H, size)
             alpha = mask[:, :, None].astype(np.float32) / 255
         roi = img[y0:y1 + 1, x0:x1 + 1]
-        roi[:] = roi * (1 - alpha) + rgb * shade * alpha
+        fog = self._fog(float(np.min(z)))
+        roi[:] = roi * (1 - alpha) + (rgb * shade * (1 - fog) + HAZE * fog) * alpha
 
     def _building(self, img: np.ndarray, pose: Pose, b) -> None:
         c = pose.position_enu_m
@@ -294,7 +329,9 @@ class Renderer:
                 normal = -normal
             if normal @ (c - mid) <= 0:
                 continue
-            shade = 0.65 + 0.45 * max(0.0, float(normal @ SUN))
+            shade = 0.65 + 0.45 * max(0.0, float(normal @ self.sun))
+            if self.light.sky == "overcast":
+                shade = 0.8
             self._quad(img, pose, np.array([p0 + up, p1 + up, p1, p0]), b.facades[i], shade)
         if c[2] > base[0, 2] + b.height_m:
             roof = np.full((8, 8, 3), 90, np.uint8)
@@ -325,7 +362,7 @@ class Renderer:
         line = self.world.line_dir
         along = np.array([line[0], line[1], 0.0])
         left = np.array([-line[1], line[0], 0.0])
-        heights = sorted({w.height_m for w in self.world.scene.line.wires})
+        heights = sorted({w.height_m + py.attach_offset_m for w in self.world.scene.line.wires})
         if py.kind == "pole":
             self._segments(img, pose, base[None], (base + [0, 0, h])[None], 0.3, (50, 70, 90))
             for z in heights:
@@ -374,7 +411,9 @@ class Renderer:
             depth = min(a[2], b[2])
             px = max(1, int(round(width_m * self.camera.focal_px / depth)))
             pts = np.round(uv * 16).astype(np.int64)
-            cv2.line(img, tuple(map(int, pts[0])), tuple(map(int, pts[1])), color, px,
+            fog = self._fog(depth)
+            col = tuple(float(c) * (1 - fog) + float(hz) * fog for c, hz in zip(color, HAZE))
+            cv2.line(img, tuple(map(int, pts[0])), tuple(map(int, pts[1])), col, px,
                      cv2.LINE_AA, shift=4)
 
     def _wire(self, img: np.ndarray, pose: Pose, points: np.ndarray, diameter_m: float) -> None:
@@ -407,7 +446,8 @@ class Renderer:
         x0, y0, x1, y1 = box
         a = alpha[y0:y1 + 1, x0:x1 + 1, None]
         roi = img[y0:y1 + 1, x0:x1 + 1]
-        roi[:] = roi * (1 - a) + WIRE_BGR * a
+        fog = self._fog(float(np.min(cam[inside, 2])))
+        roi[:] = roi * (1 - a) + (WIRE_BGR * (1 - fog) + HAZE * fog) * a
 
     @staticmethod
     def _wire_run(alpha: np.ndarray, uv: np.ndarray, width_px: float, box: list[int]) -> None:

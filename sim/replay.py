@@ -45,7 +45,17 @@ def recorded_messages(path: str | Path, *, include_gcs: bool = False) -> Iterato
     if head.startswith(b"\x89MCAP"):
         yield from _from_flight_log(path, include_gcs)
     else:
+        _check_tlog(path)
         yield from _from_tlog(path, include_gcs)
+
+
+def _check_tlog(path: Path) -> None:
+    """A .tlog is records of an 8-byte microsecond stamp and a MAVLink packet (0xFE v1,
+    0xFD v2): anything else (a photo, a text file) is not one."""
+    with open(path, "rb") as f:
+        head = f.read(9)
+    if len(head) < 9 or head[8] not in (0xFE, 0xFD):
+        raise ReplayError(f"{path}: not a MAVLink .tlog or a wirescan flight log")
 
 
 def _ground_stations(path: Path) -> set[int]:
@@ -68,7 +78,11 @@ def _from_tlog(path: Path, include_gcs: bool) -> Iterator[Recorded]:
     n = 0
     try:
         while True:
-            msg = conn.recv_match()
+            try:
+                msg = conn.recv_match()
+            except Exception as exc:  # pymavlink on bytes that are no MAVLink
+                raise ReplayError(f"{path}: not readable as a .tlog ({type(exc).__name__})"
+                                  ) from None
             if msg is None:
                 break
             if msg.get_type() == "BAD_DATA":

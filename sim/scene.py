@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import tomllib
+import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,6 +34,9 @@ class WireSpec:
     sag_m: float = 3.0  # mid-span sag
     diameter_m: float = 0.025
     plane: int = 0  # which vertical plane of the configuration (for truth only)
+    kind: str = "conductor"  # "conductor" or "shield" (the earth wire above the phases)
+    bundle: int = 1  # sub-conductors of this phase: 1, or 2-4 (pair, triangle, square)
+    bundle_spacing_m: float = 0.4  # between the sub-conductors of a bundle
 
 
 @dataclass(frozen=True)
@@ -45,6 +49,9 @@ class LineSpec:
     pylon_height_m: float = 25.0
     pylon_type: str = "lattice"  # "lattice" (steel tower) or "pole" (wooden pole)
     wires: tuple[WireSpec, ...] = (WireSpec(),)
+    # per pylon, added to every attachment height there (unequal heights at a span's two
+    # ends beyond what the terrain gives); empty: 0 everywhere
+    attachment_offsets_m: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -62,6 +69,17 @@ class TerrainSpec:
     roads: int = 1
     fences: int = 1
     clouds: float = 0.5  # 0 = clear sky, 1 = overcast
+    slope_along_pct: float = 0.0  # a plane under the line's surroundings (within 300 m)
+    slope_across_pct: float = 0.0
+    # under the line (within corridor_width_m of its axis), each below the lowest wire by
+    # at least min_clearance_m; truth.json lists them with their heights
+    corridor_width_m: float = 20.0
+    corridor_trees: int = 0
+    corridor_bushes: int = 0
+    corridor_buildings: int = 0
+    corridor_fences: int = 0  # fences crossing under the line
+    min_clearance_m: float = 2.0
+    road_markings: bool = False  # dashed centre line and edge lines on the roads
 
 
 @dataclass(frozen=True)
@@ -76,6 +94,8 @@ class CameraSpec:
     noise_sigma: float = 1.5  # sensor noise, grey levels
     motion_blur_px: float = 0.0
     exposure_jitter: float = 0.05  # relative gain change between photos
+    exposure_bias: float = 0.0  # relative gain error of the whole flight (-0.3: 30% dark)
+    vignetting: float = 0.12  # relative darkening in the corners
     model: str = "sim camera"
 
 
@@ -98,6 +118,9 @@ class SurveySpec:
     speed_m_s: float = 4.0
     wobble_deg: float = 1.0  # attitude wobble amplitude
     away_photos: tuple[int, ...] = ()  # photos aimed away from the line (they see no wire)
+    # where the path ends across the line (oblique or crossing flights); None: lateral_m
+    lateral_end_m: float | None = None
+    yaw_offset_deg: float = 0.0  # the camera's heading turned from "facing the line"
 
 
 @dataclass(frozen=True)
@@ -109,6 +132,21 @@ class PriorSpec:
     rtk: bool = False
     attitude_sigma_deg: float = 1.0
     attitude_bias_deg: float = 0.0
+    fix: str = ""  # "rtk_fixed", "rtk_float", "gnss"; "": from rtk
+    clock_offset_s: float = 0.0  # the priors are taken this much after the exposure
+
+
+@dataclass(frozen=True)
+class LightSpec:
+    """Sun, sky and haze. The defaults are the light the built-in scenes were tuned in."""
+
+    sun_elevation_deg: float = 50.253950810025835
+    sun_azimuth_deg: float = 141.34019174590992  # clockwise from north
+    sky: str = "clear"  # "clear" or "overcast" (grey sky, no direct sun on the ground)
+    haze_visibility_m: float = 4000.0  # distance at which 63% of the view is haze
+    sun_glow: float = 0.0  # brightness of the sky around the sun, 0-1
+    glare: float = 0.0  # veiling glare towards the sun (backlight), 0-1
+    brightness: float = 1.0  # of the sunlit ground
 
 
 @dataclass(frozen=True)
@@ -122,6 +160,7 @@ class Scene:
     camera: CameraSpec = field(default_factory=CameraSpec)
     survey: SurveySpec = field(default_factory=SurveySpec)
     priors: PriorSpec = field(default_factory=PriorSpec)
+    light: LightSpec = field(default_factory=LightSpec)
 
 
 def builtin_scenes() -> dict[str, Path]:
@@ -141,12 +180,64 @@ def load_scene(name_or_path: str | Path) -> Scene:
     except (OSError, ValueError) as exc:
         raise SceneError(f"{path}: cannot read scene: {exc}") from None
     if isinstance(data, dict):
+        if not data:
+            raise SceneError(f"{path}: the scene file is empty")
         data.setdefault("name", path.stem)
     return scene_from_dict(data, where=str(path))
 
 
 def scene_from_dict(data: dict[str, Any], where: str = "scene") -> Scene:
-    return _build(Scene, data, where)
+    scene = _build(Scene, data, where)
+    check_scene(scene, where)
+    return scene
+
+
+def check_scene(scene: Scene, where: str = "scene") -> None:
+    """Values no world can be built from: one line naming the field."""
+    c, s, line = scene.camera, scene.survey, scene.line
+    problems = []
+    if c.width < 2 or c.height < 2 or c.focal_px <= 0:
+        problems.append("camera: width and height >= 2 px and focal_px > 0")
+    if not 1 <= c.jpeg_quality <= 100:
+        problems.append("camera.jpeg_quality: 1-100")
+    if not line.wires:
+        problems.append("line.wires: at least one wire")
+    if not line.span_lengths_m or min(line.span_lengths_m) <= 0:
+        problems.append("line.span_lengths_m: at least one span, every one > 0 m")
+    if any(w.bundle < 1 or w.bundle > 4 for w in line.wires):
+        problems.append("line.wires[].bundle: 1-4")
+    if any(w.sag_m <= 0 for w in line.wires):
+        problems.append("line.wires[].sag_m: > 0")
+    if line.attachment_offsets_m and len(line.attachment_offsets_m) != len(line.span_lengths_m) + 1:
+        problems.append("line.attachment_offsets_m: one per pylon")
+    if s.speed_m_s <= 0:
+        problems.append("survey.speed_m_s: > 0")
+    if s.photo_spacing_m <= 0 and s.photo_interval_s <= 0:
+        problems.append("survey: photo_spacing_m or photo_interval_s > 0")
+    if scene.light.sky not in ("clear", "overcast"):
+        problems.append("light.sky: clear or overcast")
+    if scene.light.haze_visibility_m <= 0:
+        problems.append("light.haze_visibility_m: > 0")
+    if scene.priors.fix not in ("", "rtk_fixed", "rtk_float", "gnss"):
+        problems.append("priors.fix: rtk_fixed, rtk_float or gnss")
+    if problems:
+        raise SceneError(f"{where}: " + "; ".join(problems))
+
+
+def cap_megapixels(scene: Scene, max_megapixels: float | None) -> Scene:
+    """The scene with its photos scaled down (same field of view) to at most
+    ``max_megapixels``; unchanged if they are already smaller."""
+    if max_megapixels is None:
+        return scene
+    if max_megapixels <= 0:
+        raise SceneError("--max-megapixels must be > 0")
+    c = scene.camera
+    k = (max_megapixels * 1e6 / (c.width * c.height)) ** 0.5
+    if k >= 1.0:
+        return scene
+    w, h = max(2, int(round(c.width * k))), max(2, int(round(c.height * k)))
+    return dataclasses.replace(scene, camera=dataclasses.replace(
+        c, width=w, height=h, focal_px=c.focal_px * w / c.width))
 
 
 def scene_to_dict(scene: Scene) -> dict[str, Any]:
@@ -170,6 +261,11 @@ def _build(cls: type, data: Any, where: str) -> Any:
 
 def _value(hint: Any, value: Any, where: str) -> Any:
     origin = typing.get_origin(hint)
+    if origin is types.UnionType or origin is typing.Union:  # X | None
+        if value is None:
+            return None
+        (hint,) = [a for a in typing.get_args(hint) if a is not type(None)]
+        return _value(hint, value, where)
     if dataclasses.is_dataclass(hint):
         return _build(hint, value, where)
     if origin is tuple:

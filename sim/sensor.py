@@ -13,10 +13,11 @@ def expose(img: np.ndarray, spec: CameraSpec, rng: np.random.Generator,
     """Exposure change, vignetting, motion blur and sensor noise; uint8 BGR out."""
     out = img.astype(np.float32)
     gain = 1.0 + rng.normal(0, spec.exposure_jitter) if spec.exposure_jitter > 0 else 1.0
+    gain *= 1.0 + spec.exposure_bias
     h, w = out.shape[:2]
     yy = (np.arange(h, dtype=np.float32) - h / 2) / (h / 2)
     xx = (np.arange(w, dtype=np.float32) - w / 2) / (w / 2)
-    vignette = 1.0 - 0.12 * (yy[:, None] ** 2 + xx[None, :] ** 2) / 2
+    vignette = 1.0 - spec.vignetting * (yy[:, None] ** 2 + xx[None, :] ** 2) / 2
     out *= (gain * vignette)[:, :, None]
     length = float(np.hypot(*blur_dir_px)) + spec.motion_blur_px
     if length >= 1.0:

@@ -18,6 +18,7 @@ from .scene import PriorSpec
 from .trajectory import VehicleState
 
 GPS_FIX_3D = 3
+GPS_FIX_RTK_FLOAT = 5
 GPS_FIX_RTK_FIXED = 6
 
 
@@ -34,9 +35,11 @@ class GnssQuality:
 
     @classmethod
     def from_priors(cls, p: PriorSpec) -> GnssQuality:
+        fix = {"rtk_fixed": GPS_FIX_RTK_FIXED, "rtk_float": GPS_FIX_RTK_FLOAT,
+               "gnss": GPS_FIX_3D}.get(p.fix, GPS_FIX_RTK_FIXED if p.rtk else GPS_FIX_3D)
         return cls(70 if p.rtk else 90, 110 if p.rtk else 140,
                    int(round(p.gnss_sigma_h_m * 1000)), int(round(p.gnss_sigma_v_m * 1000)),
-                   GPS_FIX_RTK_FIXED if p.rtk else GPS_FIX_3D, 22 if p.rtk else 14)
+                   fix, 22 if p.rtk else 14)
 
 
 def attitude(state: VehicleState, time_boot_ms: int, R_err: np.ndarray | None = None) -> dict:

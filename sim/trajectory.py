@@ -55,7 +55,8 @@ class Trajectory:
         self.spec = s
         rng = np.random.default_rng(seed + 7919)
         self._start = world.line_point(s.along_start_m, s.lateral_m)
-        self._end = world.line_point(s.along_end_m, s.lateral_m)
+        self._end = world.line_point(s.along_end_m, s.lateral_m if s.lateral_end_m is None
+                                     else s.lateral_end_m)
         self.length_m = float(np.linalg.norm(self._end - self._start))
         speed = s.speed_m_s
         self.pass_s = self.length_m / speed if speed > 0 else 0.0
@@ -66,7 +67,8 @@ class Trajectory:
         # face the line: body x points from the path towards the line axis
         toward = world.line_point(s.along_start_m, 0.0) - self._start
         toward = toward / (np.linalg.norm(toward) or 1.0)
-        self._yaw0 = math.atan2(toward[0], toward[1])  # NED yaw: from north, clockwise
+        self._yaw0 = math.atan2(toward[0], toward[1]) + math.radians(s.yaw_offset_deg)
+        # (NED yaw: from north, clockwise)
         self._wobble = [(rng.uniform(0.15, 1.2), rng.uniform(0, 2 * math.pi))
                         for _ in range(9)]
         self.camera_rot = _mount(scene.camera.tilt_deg, scene.camera.mount_yaw_deg)

@@ -59,7 +59,7 @@ def truth_dict(scene: Scene, world: World, camera: CameraModel, photos: list[Pho
         "wires": [
             {
                 "id": w.id, "span": w.span, "index": w.index, "plane": w.plane,
-                "diameter_m": w.diameter_m,
+                "diameter_m": w.diameter_m, "kind": w.kind, "sub": w.sub,
                 "plane_enu": {"normal_enu": r(w.plane_normal_enu, 9),
                               "offset_m": round(w.plane_offset_m, 4)},
                 "catenary": {
@@ -75,6 +75,18 @@ def truth_dict(scene: Scene, world: World, camera: CameraModel, photos: list[Pho
         ],
         "pylons": [{"base_enu_m": r(p.base_enu_m), "height_m": p.height_m, "type": p.kind}
                    for p in world.pylons],
+        # what stands on the ground, with its height over its base (clearance truth);
+        # under_line: placed under the wires (within terrain.corridor_width_m of the axis)
+        "vegetation": [{"kind": t.kind, "base_enu_m": r(t.base_enu_m),
+                        "height_m": round(t.height_m, 4),
+                        "crown_radius_m": round(t.crown_radius_m, 4),
+                        "top_enu_m": r(t.base_enu_m + [0, 0, t.height_m]),
+                        "under_line": t.under_line} for t in world.trees],
+        "buildings": [{"corners_enu_m": r(b.corners_enu_m), "height_m": round(b.height_m, 4),
+                       "roof_z_enu_m": round(float(b.corners_enu_m[0, 2] + b.height_m), 4),
+                       "under_line": b.under_line} for b in world.buildings],
+        "fences": [{"posts_enu_m": r(f.posts_enu_m), "height_m": f.height_m,
+                    "under_line": f.under_line} for f in world.fences],
         "photos": [vars(p) for p in photos],
     }
 
@@ -117,6 +129,13 @@ def reframe(data: dict[str, Any], R: np.ndarray, t: np.ndarray, origin: dict[str
         wires.append(w)
     out["wires"] = wires
     out["pylons"] = [{**p, "base_enu_m": pts(p["base_enu_m"])} for p in data["pylons"]]
+    out["vegetation"] = [{**v, "base_enu_m": pts(v["base_enu_m"]), "top_enu_m": pts(v["top_enu_m"])}
+                         for v in data.get("vegetation", [])]
+    out["buildings"] = [{**b, "corners_enu_m": pts(b["corners_enu_m"]),
+                         "roof_z_enu_m": round(float(pts(b["corners_enu_m"])[0][2])
+                                               + b["height_m"], 4)}
+                        for b in data.get("buildings", [])]
+    out["fences"] = [{**f, "posts_enu_m": pts(f["posts_enu_m"])} for f in data.get("fences", [])]
     photos = []
     for p in data["photos"]:
         p = dict(p)

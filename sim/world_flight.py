@@ -9,6 +9,7 @@ is the fast path for processing tests and the demo.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -68,7 +69,7 @@ def simulate_world_flight(scene: Scene, out_dir: Path, *, seed: int | None = Non
                           progress: Callable[[str], None] = print) -> tuple[Path, Path]:
     """Write ``out_dir/flight.mcap`` and ``out_dir/truth.json``; return both paths."""
     if seed is not None:
-        scene = Scene(**{**scene.__dict__, "seed": seed})
+        scene = dataclasses.replace(scene, seed=seed)
     out_dir.mkdir(parents=True, exist_ok=True)
     progress(f"building world {scene.name!r} (seed {scene.seed})")
     world = build_world(scene)
@@ -150,7 +151,11 @@ def _photo(w: FlightLogWriter, world: World, traj: Trajectory, renderer: Rendere
     dp, dr = noise.position_m[seq], noise.rotation_rad[seq]
     angle = float(np.linalg.norm(dr))
     R_err = axis_angle_matrix(dr, angle) if angle > 0 else np.eye(3)
-    prior = Pose(pose.R_enu_camera @ R_err, pose.position_enu_m + dp)
+    # a clock offset: the prior is the pose at another instant (a common error along the path)
+    base = traj.camera_pose(t + scene.priors.clock_offset_s) if scene.priors.clock_offset_s \
+        else pose
+    prior = Pose(base.R_enu_camera @ R_err, base.position_enu_m + dp)
+    dp = prior.position_enu_m - pose.position_enu_m  # the whole prior error, as truth records
     lat, lon, alt = frame.to_geodetic(prior.position_enu_m)
     gravity = prior.R_enu_camera.T @ np.array([0.0, 0.0, -1.0])
     p = scene.priors
