@@ -1,0 +1,149 @@
+"""Ground control points: ODM's gcp_list.txt read through pyproj, triangulation, the fit."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from capture.flightlog import CaptureRecord, Origin
+from capture.geo import EnuFrame
+from capture.rotations import axis_angle_matrix
+from process.camera_model import CameraModel, Pose
+from process.gcp import GcpError, GroundPoint, align_to_gcps, read_gcp_file, triangulate, umeyama
+from process.sfm import image_name
+
+GCPS = Path(__file__).resolve().parents[2] / "shared" / "data" / "gcp-examples"
+
+
+def _need() -> None:
+    if not GCPS.exists():
+        pytest.skip("gcp-examples not present")
+
+
+def test_odm_utm_file_through_pyproj():
+    """ODM's 'WGS84 UTM 16N' line is EPSG:32616 (checked against pyproj's own transform of
+    that EPSG code, and by hand: 609925.8 E is 110 km east of 87 W, about 85.61 W)."""
+    from pyproj import Transformer
+    _need()
+    origin = Origin(44.70, -85.61, 170.0)
+    pts = read_gcp_file(GCPS / "gcp_utm_north_valid.txt", origin)
+    assert len(pts) == 1 and len(pts[0].observations) == 3  # unnamed: grouped by coordinates
+    lat, lon, alt = EnuFrame(44.70, -85.61, 170.0).to_geodetic(pts[0].enu_m)
+    lon_e, lat_e = Transformer.from_crs("EPSG:32616", "EPSG:4326", always_xy=True).transform(
+        609925.8180680283, 4950688.771811823)
+    assert (lat, lon) == pytest.approx((lat_e, lon_e), abs=1e-9)
+    assert (lat, lon) == pytest.approx((44.701, -85.612), abs=2e-3)
+    assert alt == pytest.approx(171.662982, abs=1e-3)  # z passes through a horizontal CRS
+    named = read_gcp_file(GCPS / "gcp_extras.txt", origin)
+    assert [p.name for p in named] == ["gcp1"] and not named[0].check
+    # the other file's point is 1 m further in UTM easting: 1 m in enu, turned by the grid
+    # convergence (sin(lat) x 1.39 deg from the zone's central meridian 87 W = 0.98 deg)
+    d = pts[0].enu_m - named[0].enu_m
+    assert np.linalg.norm(d) == pytest.approx(1.0, abs=1e-3)
+    assert np.degrees(np.arctan2(d[1], d[0])) == pytest.approx(-0.98, abs=0.05)
+
+
+def test_odm_latlon_files_and_southern_hemisphere():
+    _need()
+    pts = read_gcp_file(GCPS / "gcp_latlon_valid.txt", Origin(44.7011, -85.6130, 150.0))
+    frame = EnuFrame(44.7011, -85.6130, 150.0)
+    assert [frame.to_geodetic(p.enu_m)[:2] for p in pts] == [
+        pytest.approx((44.701151842605441, -85.61322729531112), abs=1e-9),
+        pytest.approx((44.701023803183617, -85.612848642726888), abs=1e-9)]
+    south = read_gcp_file(GCPS / "gcp_latlon_south.txt", Origin(-5.2327, 105.035, 20.0))
+    assert EnuFrame(-5.2327, 105.035, 20.0).to_geodetic(south[0].enu_m)[:2] == \
+        pytest.approx((-5.23270, 105.03506), abs=1e-9)
+
+
+def test_check_points_marked_by_name_or_column(tmp_path):
+    f = tmp_path / "gcp_list.txt"
+    f.write_text("EPSG:4326\n"
+                 "10.0 45.0 100 10 20 a.jpg g1\n"
+                 "10.001 45.0 100 10 20 a.jpg chk1\n"
+                 "10.002 45.0 100 10 20 a.jpg CHECK_7\n"
+                 "10.003 45.0 100 10 20 a.jpg g4 check\n")
+    pts = read_gcp_file(f, Origin(45.0, 10.0, 100.0))
+    assert {p.name: p.check for p in pts} == {"g1": False, "chk1": True, "CHECK_7": True,
+                                              "g4": True}
+
+
+@pytest.mark.parametrize("text, words", [
+    ("EPSG:99999999\n1 2 3 4 5 a.jpg\n", "not a CRS"),
+    ("EPSG:4326\n1 2 three 4 5 a.jpg\n", "line 2"),
+    ("EPSG:4326\n", "at least one point"),
+])
+def test_bad_gcp_files_are_one_sentence(tmp_path, text, words):
+    f = tmp_path / "g.txt"
+    f.write_text(text)
+    with pytest.raises(GcpError, match=words):
+        read_gcp_file(f, Origin(0, 0, 0))
+
+
+def test_umeyama_recovers_a_similarity():
+    rng = np.random.default_rng(1)
+    a = rng.normal(0, 20, (6, 3))
+    R = axis_angle_matrix([0.2, -0.4, 1.0], 0.3)
+    b = 1.07 * a @ R.T + [7.0, -3.0, 1.5]
+    sim = umeyama(a, b)
+    assert sim.s == pytest.approx(1.07) and np.allclose(sim.R, R) and \
+        np.allclose(sim.t, [7.0, -3.0, 1.5])
+
+
+SIGMA_PX = 0.3
+
+
+def _cameras(n: int = 12):
+    cam = CameraModel.simple(800, 600, 700.0, (-0.05, 0.01, 0, 0, 0))
+    poses = {}
+    for i in range(n):  # a pass at 30 m looking down and forward
+        R_down = np.array([[1, 0, 0], [0, -1, 0], [0, 0, -1.0]])  # camera z = -up
+        poses[i] = Pose(axis_angle_matrix([1, 0, 0], 0.2) @ R_down,
+                        np.array([i * 4.0 - 22, -5.0, 30.0]))
+    return cam, poses
+
+
+def test_gcps_bring_a_shifted_model_onto_the_survey():
+    """Cameras 7 m and 1.5 % off (a biased prior): 5 control points observed with 0.3 px
+    noise bring them back; every point then agrees within 4 sigma of what triangulation
+    can do (depth sigma = Z^2 sigma_px / (f B), B the baseline of the photos seeing it; the
+    fit's own error, from the control points, is of the same order)."""
+    cam, truth = _cameras()
+    rng = np.random.default_rng(4)
+    ground = np.column_stack([rng.uniform(-25, 25, 9), rng.uniform(-10, 15, 9),
+                              rng.uniform(-1, 1, 9)])
+    points = []
+    for k, X in enumerate(ground):
+        gp = GroundPoint(f"chk{k}" if k >= 5 else f"g{k}", X, k >= 5)
+        for s, pose in truth.items():
+            uv, front = cam.project(pose, X.reshape(1, 3))
+            if front[0] and cam.in_image(uv)[0]:
+                gp.observations.append((image_name(s), *(uv[0] + rng.normal(0, SIGMA_PX, 2))))
+        points.append(gp)
+    R_off = axis_angle_matrix([0, 0, 1], np.radians(0.5))
+    off = {s: Pose(R_off @ p.R_enu_camera, 1.015 * (R_off @ p.position_enu_m)
+                   + [7.0, -2.0, 1.0]) for s, p in truth.items()}
+    # unaligned, the check points are metres off
+    assert min(np.linalg.norm(triangulate([(off[s], np.array(o[1:])) for o in p.observations
+                                           for s in [int(o[0][:6])]], cam) - p.enu_m)
+               for p in points[5:]) > 5.0
+    rec = {s: CaptureRecord(s, s, (0, 0, 0), (0, 0, 0, 1)) for s in off}
+    res = align_to_gcps(points, off, cam, rec)
+    rows = {r["name"]: r for r in res.rows}
+    for p in points:
+        seen = np.array([truth[int(o[0][:6])].position_enu_m for o in p.observations])
+        B = max(np.linalg.norm(a - b) for a in seen for b in seen)
+        Z = 30.0 - p.enu_m[2]
+        assert rows[p.name]["error_m"] < 4 * Z**2 * SIGMA_PX / (700.0 * B), p.name
+    assert res.transform.s == pytest.approx(1 / 1.015, abs=2e-3)
+    s = res.summary()
+    assert s["check_points"] == 4 and s["control_points"] == 5 and s["check_rms_m"] < 0.05
+
+
+def test_too_few_control_points_is_one_sentence():
+    cam, poses = _cameras()
+    pts = [GroundPoint("g0", np.zeros(3), False, [(image_name(0), 400, 300),
+                                                   (image_name(1), 300, 300)])]
+    with pytest.raises(GcpError, match="needs 3"):
+        align_to_gcps(pts, poses, cam, {})
