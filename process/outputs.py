@@ -1,21 +1,128 @@
-"""What ``wirescan process`` writes: reconstruction.json (the contract), GeoJSON, LAS, PLY."""
+"""What ``wirescan process`` writes besides the report.
+
+- ``reconstruction.json``: the contract (``shared/contracts/reconstruction.md``),
+  plus per wire its catenary's uncertainty, its plausibility, its lowest point
+  on Earth and its clearance; wires found implausible go to ``doubtful_wires``
+  (same fields, with the reasons) instead of ``wires``; ``georeferencing``
+  says which heights and datum every output carries.
+- ``wires.geojson`` (RFC 7946: WGS84 lon/lat, heights above the ellipsoid when
+  the geoid grid is installed; otherwise mean sea level, said in a ``crs``
+  member and in every feature) and ``doubtful_wires.geojson``.
+- ``wires.las``: LAS 1.4 (laspy), the output CRS (``--crs``, default UTM) with
+  the chosen heights in a WKT VLR; class 14 (wire - conductor) for each wire,
+  doubtful wires as class 1 with the *withheld* flag; point source = wire id.
+  Class 13 (shield wire) and 15 (tower) are not written: ``process`` does not
+  tell a shield wire from a conductor, nor detect towers.
+- ``wires.kml`` (Google Earth; see ``kml.py``), ``wires.ply`` (enu metres,
+  ASCII), ``colmap/`` (the SfM model as a COLMAP model folder, enu metres),
+  ``clearance.geojson`` (every wire metre with its clearance).
+"""
 
 from __future__ import annotations
 
-import datetime as _dt
 import json
-import struct
+from collections import Counter
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from capture.geo import EnuFrame
 from capture.rotations import matrix_to_quat, rotation_angle_deg
 
+from .clearance import Surface, WireClearance, read_ground_las, wire_clearance
+from .georef import Georef, Heights
+from .plausibility import Plausibility, check_wire
 from .reconstruct import Reconstruction
+from .wire_fit import height_above_ground
 
+LAS_CLASS_UNCLASSIFIED = 1
+LAS_CLASS_SHIELD_WIRE = 13  # not written: no shield wire is told apart (see above)
 LAS_CLASS_WIRE_CONDUCTOR = 14
+LAS_CLASS_TOWER = 15  # not written: no tower is detected
+
+
+@dataclass(frozen=True)
+class OutputOptions:
+    crs: str | None = None  # horizontal output CRS (pyproj input); None: the UTM zone
+    heights: Heights = Heights.MSL  # which heights the LAS carries
+    clearance_min_m: float | None = None  # flag every stretch below it
+    ground_las: Path | None = None  # a surface of the user's (LAS/LAZ with a CRS)
+    report_assets: bool = False  # images in OUT/report-assets/ instead of embedded
+    mcap: Path | None = None  # write the result as a foxglove.SceneUpdate here
+
+
+@dataclass
+class Assessment:
+    """What the outputs add to a reconstruction: where it is, whether each wire is
+    plausible, how far it is from what lies under it."""
+
+    georef: Georef | None
+    checks: list[Plausibility]
+    clearance: list[list[WireClearance]]  # per wire, per surface
+    surfaces: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # the run's and the assessment's
+
+    def plausible(self, i: int) -> bool:
+        return self.checks[i].ok
+
+
+def dedupe(warnings: list[str]) -> list[str]:
+    """Each warning once, in first-seen order, with how often it came."""
+    counts = Counter(warnings)
+    seen: list[str] = []
+    for w in warnings:
+        if w not in seen:
+            seen.append(w)
+    return [w if counts[w] == 1 else f"{w} ({counts[w]} times)" for w in seen]
+
+
+def check_output_options(opts: OutputOptions) -> None:
+    """The options' mistakes, found before the long run (one line each)."""
+    from .clearance import SurfaceError
+    from .georef import Georef
+
+    Georef(0.0, 0.0, 0.0, opts.crs, opts.heights)  # a CRS pyproj knows; a geoid if needed
+    if opts.ground_las is not None and not Path(opts.ground_las).is_file():
+        raise SurfaceError(f"--ground {opts.ground_las}: no such file")
+    if opts.clearance_min_m is not None and not opts.clearance_min_m > 0:
+        raise SurfaceError(f"--clearance-min {opts.clearance_min_m:g}: give a positive "
+                           f"distance in metres")
+
+
+def assess(rec: Reconstruction, opts: OutputOptions = OutputOptions()) -> Assessment:
+    georef = Georef.of(rec.origin, opts.crs, opts.heights)
+    warnings = list(rec.warnings)
+    if georef is None:
+        warnings.append("the log has no origin: the outputs are in local enu metres only "
+                        "(no GeoJSON, KML or CRS in the LAS)")
+    elif georef.geoid is None:
+        warnings.append("no geoid grid is installed: heights are above mean sea level as "
+                        "recorded, ellipsoidal heights are not given (apt-get install "
+                        "proj-data)")
+    checks = [check_wire(w) for w in rec.wires]
+    for i, c in enumerate(checks):
+        if not c.ok:
+            warnings.append(f"wire {i} is implausible and kept apart from the wires: "
+                            + "; ".join(c.reasons))
+    surfaces: list[Surface] = []
+    if rec.sfm_points is not None and len(rec.sfm_points):
+        surfaces.append(Surface("SfM points", np.asarray(rec.sfm_points, float)))
+    if opts.ground_las is not None:
+        s = read_ground_las(opts.ground_las, georef)
+        surfaces.append(s)
+        if s.note:
+            warnings.append(s.note)
+    clearance = [[wire_clearance(i, w, s, opts.clearance_min_m) for s in surfaces]
+                 for i, w in enumerate(rec.wires)]
+    for i, per in enumerate(clearance):
+        for wc in per:
+            for v in wc.violations:
+                warnings.append(
+                    f"wire {i}: {v['length_m']:.0f} m {'below' if v['certain'] else 'possibly below'} "
+                    f"the {v['threshold_m']:g} m clearance to the {wc.surface} (lowest "
+                    f"{v['min_vertical_m']:.2f} ± {v['sigma_m']:.2f} m)")
+    return Assessment(georef, checks, clearance, [s.name for s in surfaces], dedupe(warnings))
 
 
 def _r(v: Any, nd: int = 4) -> Any:
@@ -24,25 +131,48 @@ def _r(v: Any, nd: int = 4) -> Any:
     return np.round(np.asarray(v, float), nd).tolist()
 
 
-def reconstruction_json(rec: Reconstruction) -> dict[str, Any]:
+def _wire_json(rec: Reconstruction, a: Assessment, i: int) -> dict[str, Any]:
+    w = rec.wires[i]
+    chk = a.checks[i]
+    cat = None
+    if w.catenary is not None:
+        s, e = w.span_ends_enu
+        unc = chk.uncertainty
+        cat = {"a_m": round(w.catenary.a_m, 3), "vertex_enu_m": _r(w.vertex_enu),
+               "span_start_enu_m": _r(s), "span_end_enu_m": _r(e),
+               "sag_m": round(float(w.sag_m), 4), "rms_m": round(float(w.rms_m), 4),
+               "s0_m": round(w.catenary.s0_m, 4), "z0_m": round(w.catenary.z0_m, 4),
+               "sag_sigma_m": None if unc is None or not np.isfinite(unc.sag_m)
+               else round(unc.sag_m, 4)}
+    low = w.points_enu[int(np.argmin(w.points_enu[:, 2]))]
+    lowest: dict[str, Any] = {"enu_m": _r(low, 3)}
+    if a.georef is not None:
+        g = a.georef.geodetic(low)
+        lowest.update({"lat_deg": round(float(g.lat_deg[0]), 8),
+                       "lon_deg": round(float(g.lon_deg[0]), 8),
+                       "height_msl_m": round(float(g.height_msl_m[0]), 3),
+                       "height_ellipsoidal_m": None if g.height_ellipsoidal_m is None
+                       else round(float(g.height_ellipsoidal_m[0]), 3)})
+    hag = height_above_ground(low[None], rec.sfm_points)
+    lowest["above_ground_m"] = None if hag is None else round(hag, 3)
+    lowest["above_ground_method"] = ("10th percentile of the SfM points within 15 m "
+                                     "horizontally taken as the ground")
+    return {"id": i, "plane": {"normal_enu": _r(w.normal, 6), "offset_m": round(w.offset_m, 4)},
+            "points_enu_m": _r(w.points_enu, 3), "catenary": cat,
+            "support_images": w.support,
+            "residual_px": round(w.residual_px, 3) if np.isfinite(w.residual_px) else None,
+            "plane_index": rec.problem.tracks[w.track].plane if rec.problem else None,
+            "inlier_points": w.inliers, "outlier_points": w.outliers,
+            "uncertainty": None if chk.uncertainty is None else chk.uncertainty.to_json(),
+            "plausibility": chk.to_json(), "lowest_point": lowest,
+            "clearance": [wc.to_json() for wc in a.clearance[i]]}
+
+
+def reconstruction_json(rec: Reconstruction, opts: OutputOptions = OutputOptions(),
+                        assessment: Assessment | None = None) -> dict[str, Any]:
+    a = assessment or assess(rec, opts)
     o = rec.origin
-    wires = []
-    for i, w in enumerate(rec.wires):
-        cat = None
-        if w.catenary is not None:
-            a, b = w.span_ends_enu
-            cat = {"a_m": round(w.catenary.a_m, 3), "vertex_enu_m": _r(w.vertex_enu),
-                   "span_start_enu_m": _r(a), "span_end_enu_m": _r(b),
-                   "sag_m": round(float(w.sag_m), 4), "rms_m": round(float(w.rms_m), 4),
-                   "s0_m": round(w.catenary.s0_m, 4), "z0_m": round(w.catenary.z0_m, 4)}
-        wires.append({"id": i, "plane": {"normal_enu": _r(w.normal, 6),
-                                         "offset_m": round(w.offset_m, 4)},
-                      "points_enu_m": _r(w.points_enu, 3), "catenary": cat,
-                      "support_images": w.support,
-                      "residual_px": round(w.residual_px, 3) if np.isfinite(w.residual_px)
-                      else None,
-                      "plane_index": rec.problem.tracks[w.track].plane,
-                      "inlier_points": w.inliers, "outlier_points": w.outliers})
+    wires = [_wire_json(rec, a, i) for i in range(len(rec.wires))]
     cams = []
     st = rec.solution.state
     for i, seq in enumerate(rec.problem.seqs):
@@ -60,8 +190,15 @@ def reconstruction_json(rec: Reconstruction) -> dict[str, Any]:
                        "images_total": rec.photos_total},
             "origin": None if o is None else {"lat_deg": o.lat_deg, "lon_deg": o.lon_deg,
                                               "alt_m": o.alt_m},
-            "frame": "enu", "wires": wires, "cameras": cams,
-            "metrics": _clean(rec.metrics), "warnings": rec.warnings}
+            "frame": "enu",
+            "wires": [w for w, c in zip(wires, a.checks) if c.ok],
+            "doubtful_wires": [w for w, c in zip(wires, a.checks) if not c.ok],
+            "cameras": cams, "metrics": _clean(rec.metrics), "warnings": a.warnings,
+            "georeferencing": None if a.georef is None else a.georef.to_json(),
+            "clearance": {"surfaces": a.surfaces, "threshold_m": opts.clearance_min_m,
+                          "method": "per wire metre: height over the highest surface point "
+                                    "within 2 m horizontally and under the wire; shortest: "
+                                    "3D distance to the nearest such point"}}
 
 
 def _clean(v: Any) -> Any:
@@ -72,25 +209,70 @@ def _clean(v: Any) -> Any:
     return v
 
 
-def geojson(rec: Reconstruction) -> dict[str, Any]:
-    """WGS84 LineStringZ per wire (altitude as in the log's origin, metres)."""
-    o = rec.origin
-    frame = EnuFrame(o.lat_deg, o.lon_deg, o.alt_m) if o is not None else None
+def geojson(rec: Reconstruction, a: Assessment, plausible: bool = True) -> dict[str, Any]:
+    """RFC 7946 LineString Z per wire (lon, lat, height; which height: see properties)."""
+    g = a.georef
     feats = []
-    for i, w in enumerate(rec.wires):
-        if frame is None:
-            break
-        coords = []
-        for p in w.points_enu:
-            lat, lon, alt = frame.to_geodetic(p)
-            coords.append([round(lon, 8), round(lat, 8), round(alt, 3)])
-        props = {"id": i, "sag_m": None if w.sag_m is None else round(w.sag_m, 3),
-                 "catenary_a_m": None if w.catenary is None else round(w.catenary.a_m, 2),
-                 "lowest_alt_m": round(float(np.min(w.points_enu[:, 2]) + o.alt_m), 3),
-                 "support_images": w.support}
-        feats.append({"type": "Feature", "properties": props,
-                      "geometry": {"type": "LineString", "coordinates": coords}})
-    return {"type": "FeatureCollection", "features": feats}
+    if g is not None:
+        z_text = ("height above the WGS84 ellipsoid (RFC 7946)" if g.geoid is not None else
+                  "height above mean sea level (EGM96), NOT the ellipsoidal height RFC 7946 "
+                  "expects: no geoid grid was installed")
+        for i, w in enumerate(rec.wires):
+            if a.checks[i].ok != plausible:
+                continue
+            p = g.geodetic(w.points_enu)
+            z = p.height_ellipsoidal_m if p.height_ellipsoidal_m is not None else p.height_msl_m
+            coords = [[round(float(lo), 8), round(float(la), 8), round(float(h), 3)]
+                      for lo, la, h in zip(p.lon_deg, p.lat_deg, z)]
+            unc = a.checks[i].uncertainty
+            props = {"id": i, "plausible": a.checks[i].ok, "reasons": a.checks[i].reasons,
+                     "sag_m": None if w.sag_m is None else round(w.sag_m, 3),
+                     "sag_sigma_m": None if unc is None or not np.isfinite(unc.sag_m)
+                     else round(unc.sag_m, 3),
+                     "catenary_a_m": None if w.catenary is None else round(w.catenary.a_m, 2),
+                     "lowest_height_msl_m": round(float(np.min(p.height_msl_m)), 3),
+                     "lowest_height_ellipsoidal_m": None if p.height_ellipsoidal_m is None
+                     else round(float(np.min(p.height_ellipsoidal_m)), 3),
+                     "z": z_text, "vertical_datum": g.height_text(),
+                     "support_images": w.support}
+            feats.append({"type": "Feature", "properties": props,
+                          "geometry": {"type": "LineString", "coordinates": coords}})
+    out: dict[str, Any] = {"type": "FeatureCollection", "features": feats}
+    if g is not None:
+        out["wirescan_georeferencing"] = g.to_json()
+        if g.geoid is None:  # GDAL honours this (GeoJSON 2008) member: Z is EGM96 height
+            out["crs"] = {"type": "name", "properties": {
+                "name": "urn:ogc:def:crs,crs:EPSG::4326,crs:EPSG::5773"}}
+    return out
+
+
+def clearance_geojson(rec: Reconstruction, a: Assessment) -> dict[str, Any]:
+    """One Point Z per wire metre (WGS84, as wires.geojson) with its clearance."""
+    g = a.georef
+    feats = []
+    for i, per in enumerate(a.clearance):
+        for wc in per:
+            if g is None or not len(wc.points_enu):
+                continue
+            p = g.geodetic(wc.points_enu)
+            z = p.height_ellipsoidal_m if p.height_ellipsoidal_m is not None else p.height_msl_m
+            for k in range(len(wc.points_enu)):
+                v, sh, sg = wc.vertical_m[k], wc.shortest_m[k], wc.sigma_m[k]
+                feats.append({"type": "Feature", "geometry": {"type": "Point", "coordinates": [
+                    round(float(p.lon_deg[k]), 8), round(float(p.lat_deg[k]), 8),
+                    round(float(z[k]), 3)]},
+                    "properties": {"wire": i, "plausible": a.checks[i].ok,
+                                   "surface": wc.surface, "s_m": round(float(wc.s_m[k]), 2),
+                                   "vertical_m": None if not np.isfinite(v) else round(float(v), 3),
+                                   "shortest_m": None if not np.isfinite(sh) else round(float(sh), 3),
+                                   "sigma_m": None if not np.isfinite(sg) else round(float(sg), 3)}})
+    out: dict[str, Any] = {"type": "FeatureCollection", "features": feats}
+    if g is not None:
+        out["wirescan_georeferencing"] = g.to_json()
+        if g.geoid is None:
+            out["crs"] = {"type": "name", "properties": {
+                "name": "urn:ogc:def:crs,crs:EPSG::4326,crs:EPSG::5773"}}
+    return out
 
 
 def write_ply(path: Path, rec: Reconstruction) -> None:
@@ -99,41 +281,92 @@ def write_ply(path: Path, rec: Reconstruction) -> None:
         f.write("ply\nformat ascii 1.0\ncomment wirescan wires, enu metres\n"
                 f"element vertex {len(rows)}\nproperty double x\nproperty double y\n"
                 "property double z\nproperty int wire\nend_header\n")
-        for p, i in rows:
-            f.write(f"{p[0]:.4f} {p[1]:.4f} {p[2]:.4f} {i}\n")
+        f.writelines(f"{p[0]:.4f} {p[1]:.4f} {p[2]:.4f} {i}\n" for p, i in rows)
 
 
-def write_las(path: Path, rec: Reconstruction) -> None:
-    """LAS 1.2, point format 0, class 14 (wire conductor), point source = wire id.
-    Coordinates are the log's local ``enu`` metres (no projected CRS is attached)."""
+def write_las(path: Path, rec: Reconstruction, a: Assessment) -> None:
+    """LAS 1.4, point format 6, in the output CRS with the chosen heights (WKT VLR);
+    without an origin, local ``enu`` metres and no CRS."""
+    import laspy
+
     pts = [(p, i) for i, w in enumerate(rec.wires) for p in w.points_enu]
-    xyz = np.array([p for p, _ in pts]).reshape(-1, 3)
-    scale = 0.001
-    offset = np.floor(xyz.min(axis=0)) if len(xyz) else np.zeros(3)
-    today = _dt.date.today()
-    lo = xyz.min(axis=0) if len(xyz) else np.zeros(3)
-    hi = xyz.max(axis=0) if len(xyz) else np.zeros(3)
-    header = struct.pack(
-        "<4sHHLHH8sBB32s32sHHHLLBHL5L3d3d6d", b"LASF", 0, 0, 0, 0, 0, b"\0" * 8, 1, 2,
-        b"wirescan".ljust(32, b"\0"), b"wirescan process".ljust(32, b"\0"),
-        today.timetuple().tm_yday, today.year, 227, 227, 0, 0, 20, len(pts),
-        len(pts), 0, 0, 0, 0, scale, scale, scale, *offset,
-        hi[0], lo[0], hi[1], lo[1], hi[2], lo[2])
-    assert len(header) == 227
-    with open(path, "wb") as f:
-        f.write(header)
-        for (p, i) in pts:
-            q = np.round((np.asarray(p) - offset) / scale).astype(np.int64)
-            f.write(struct.pack("<lllHBBbBH", int(q[0]), int(q[1]), int(q[2]), 0, 0b00001001,
-                                LAS_CLASS_WIRE_CONDUCTOR, 0, 0, i))
+    enu = np.array([p for p, _ in pts], float).reshape(-1, 3)
+    ids = np.array([i for _, i in pts], int)
+    header = laspy.LasHeader(point_format=6, version="1.4")
+    header.system_identifier = "wirescan"
+    header.generating_software = "wirescan process"
+    if a.georef is not None:
+        xyz = a.georef.projected(enu)
+        header.add_crs(a.georef.output_crs())
+        geographic = a.georef.crs_horizontal.is_geographic
+    else:
+        xyz, geographic = enu, False
+    xy_scale = 1e-8 if geographic else 1e-3  # 1e-8 deg = 1 mm
+    header.scales = np.array([xy_scale, xy_scale, 1e-3])
+    header.offsets = np.floor(xyz.min(axis=0)) if len(xyz) else np.zeros(3)
+    las = laspy.LasData(header)
+    las.x, las.y, las.z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    ok = np.array([a.checks[i].ok for i in ids], bool)
+    las.classification = np.where(ok, LAS_CLASS_WIRE_CONDUCTOR,
+                                  LAS_CLASS_UNCLASSIFIED).astype(np.uint8)
+    las.withheld = ~ok
+    las.point_source_id = ids.astype(np.uint16)
+    las.write(str(path))
 
 
-def write_outputs(out: Path, rec: Reconstruction) -> dict[str, Path]:
+def write_colmap(folder: Path, rec: Reconstruction) -> None:
+    """The refined cameras and the SfM points as a COLMAP model (binary and text), in
+    ``enu`` metres; image names as in ``work/sfm/images``."""
+    import pycolmap
+
+    from .sfm import _camera, image_name
+
+    folder.mkdir(parents=True, exist_ok=True)
+    model, params = _camera(rec.camera.to_calibration())
+    r = pycolmap.Reconstruction()
+    r.add_camera_with_trivial_rig(pycolmap.Camera(
+        model=model, width=rec.camera.width, height=rec.camera.height,
+        params=[float(v) for v in params.split(",")], camera_id=1))
+    st = rec.solution.state
+    for i, seq in enumerate(rec.problem.seqs):
+        R_cw = st.R[i].T
+        cam_from_world = pycolmap.Rigid3d(pycolmap.Rotation3d(R_cw), -R_cw @ st.c[i])
+        r.add_image_with_trivial_frame(pycolmap.Image(name=image_name(seq), camera_id=1,
+                                                      image_id=i + 1), cam_from_world)
+    for p in (rec.sfm_points if rec.sfm_points is not None else np.zeros((0, 3))):
+        r.add_point3D(np.asarray(p, float), pycolmap.Track(),
+                      np.array([128, 128, 128], np.uint8))
+    r.write(str(folder))
+    r.write_text(str(folder))
+    (folder / "README.txt").write_text(
+        "COLMAP model written by wirescan process: the refined cameras and the SfM points in "
+        "the flight log's enu frame (metres, east-north-up at the origin in "
+        "reconstruction.json). Points carry no tracks. Image names: work/sfm/images.\n")
+
+
+def write_outputs(out: Path, rec: Reconstruction, opts: OutputOptions = OutputOptions(),
+                  assessment: Assessment | None = None) -> dict[str, Path]:
+    from .kml import write_kml
+
+    a = assessment or assess(rec, opts)
     out.mkdir(parents=True, exist_ok=True)
     paths = {"reconstruction": out / "reconstruction.json", "geojson": out / "wires.geojson",
-             "las": out / "wires.las", "ply": out / "wires.ply"}
-    paths["reconstruction"].write_text(json.dumps(reconstruction_json(rec), indent=1))
-    paths["geojson"].write_text(json.dumps(geojson(rec)))
-    write_las(paths["las"], rec)
+             "doubtful_geojson": out / "doubtful_wires.geojson", "las": out / "wires.las",
+             "ply": out / "wires.ply", "kml": out / "wires.kml", "colmap": out / "colmap",
+             "clearance": out / "clearance.geojson"}
+    paths["reconstruction"].write_text(json.dumps(reconstruction_json(rec, opts, a), indent=1))
+    paths["geojson"].write_text(json.dumps(geojson(rec, a, True)))
+    paths["doubtful_geojson"].write_text(json.dumps(geojson(rec, a, False)))
+    paths["clearance"].write_text(json.dumps(clearance_geojson(rec, a)))
+    write_las(paths["las"], rec, a)
     write_ply(paths["ply"], rec)
+    if a.georef is not None:
+        write_kml(paths["kml"], rec, a)
+    else:
+        paths.pop("kml")
+    write_colmap(paths["colmap"], rec)
+    if opts.mcap is not None:
+        from .result_mcap import write_result_mcap
+
+        paths["mcap"] = write_result_mcap(opts.mcap, rec, a)
     return paths

@@ -1,0 +1,219 @@
+"""Clearance: how far every metre of a wire is from what lies under it.
+
+Two surfaces, both as points in ``enu``: the SfM points (whatever the photos
+matched: ground, vegetation, roofs) and, when the user gives one, a surface of
+their own (``--ground LAS``, e.g. the utility's LiDAR, read with laspy and
+brought into ``enu`` through its CRS). Per wire metre:
+
+- ``vertical_m``: the wire's height over the highest surface point within
+  ``radius_m`` horizontally of it (and under it);
+- ``shortest_m``: the 3D distance to the nearest surface point under the wire;
+- ``sigma_m``: the wire's own height uncertainty there (propagated from its
+  catenary covariance) combined with the surface's: for SfM points the
+  spread of the highest points in the cell (their depth noise), for a user
+  surface the spread the same way (its roughness at that scale).
+
+A metre with no surface point within ``radius_m`` has no clearance (null):
+nothing was seen under it. ``--clearance-min M`` flags every stretch whose
+clearance is below ``M`` (within one sigma counts as a possible violation).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from capture.errors import WirescanError
+
+from .catenary import Catenary
+from .plausibility import catenary_uncertainty
+from .wire_fit import WireResult
+
+# horizontal radius of the cell under a wire metre: a conductor swings and the SfM
+# points are sparse (drone-3wire: ~1 point per 2 m^2 on the ground), so a cell of
+# 2 m radius (12.6 m^2) holds a handful of them
+CELL_RADIUS_M = 2.0
+STEP_M = 1.0  # one sample per wire metre (the issue's "every metre")
+MIN_POINTS = 3  # fewer points under a metre: nothing measured there
+
+
+class SurfaceError(WirescanError):
+    """A user surface cannot be read or placed."""
+
+
+@dataclass
+class Surface:
+    name: str  # "SfM points" or the file name
+    points_enu: np.ndarray  # (N, 3)
+    note: str = ""  # what the user should know about it (an unstated vertical datum ...)
+
+
+@dataclass
+class WireClearance:
+    wire_id: int
+    surface: str
+    s_m: np.ndarray  # along the wire's plane
+    points_enu: np.ndarray  # (M, 3) the wire metre by metre
+    vertical_m: np.ndarray  # NaN where nothing was seen under it
+    shortest_m: np.ndarray
+    sigma_m: np.ndarray
+    violations: list[dict] = field(default_factory=list)
+
+    @property
+    def min_vertical_m(self) -> float | None:
+        ok = np.isfinite(self.vertical_m)
+        return float(np.min(self.vertical_m[ok])) if ok.any() else None
+
+    def to_json(self) -> dict:
+        def arr(v: np.ndarray, nd: int = 3) -> list:
+            return [None if not np.isfinite(x) else round(float(x), nd) for x in v]
+
+        i = (int(np.nanargmin(self.vertical_m)) if np.isfinite(self.vertical_m).any()
+             else None)
+        return {"surface": self.surface, "step_m": STEP_M, "cell_radius_m": CELL_RADIUS_M,
+                "min_vertical_m": None if i is None else round(float(self.vertical_m[i]), 3),
+                "min_sigma_m": None if i is None else round(float(self.sigma_m[i]), 3),
+                "min_at_enu_m": None if i is None else np.round(self.points_enu[i], 3).tolist(),
+                "min_shortest_m": None if not np.isfinite(self.shortest_m).any()
+                else round(float(np.nanmin(self.shortest_m)), 3),
+                "seen_fraction": round(float(np.isfinite(self.vertical_m).mean()), 3)
+                if len(self.vertical_m) else 0.0,
+                "points_enu_m": np.round(self.points_enu, 3).tolist(),
+                "vertical_m": arr(self.vertical_m), "shortest_m": arr(self.shortest_m),
+                "sigma_m": arr(self.sigma_m), "violations": self.violations}
+
+
+def wire_metres(wire: WireResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(s, points (M, 3), height sigma (M,)) every ``STEP_M`` along the seen stretch."""
+    s_pts = wire.points_enu @ wire.along
+    order = np.argsort(s_pts)
+    s1, s2 = float(s_pts[order[0]]), float(s_pts[order[-1]])
+    s = np.linspace(s1, s2, max(2, int(np.ceil((s2 - s1) / STEP_M)) + 1))
+    z = np.interp(s, s_pts[order], wire.points_enu[order, 2])
+    sig = np.full(len(s), np.nan)
+    unc = catenary_uncertainty(wire)
+    if unc is not None and unc.cov is not None:
+        c = wire.catenary
+        p = np.array([c.s0_m, c.z0_m, c.a_m])
+        g = np.zeros((len(s), 3))
+        for k in range(3):
+            h = 1e-6 * max(abs(p[k]), 1.0)
+            dp = np.zeros(3)
+            dp[k] = h
+            hi, lo = p + dp, p - dp
+            g[:, k] = (Catenary(hi[2], hi[0], hi[1]).z(s) - Catenary(lo[2], lo[0], lo[1]).z(s)
+                       ) / (2 * h)
+        sig = np.sqrt(np.clip(np.einsum("ij,jk,ik->i", g, unc.cov, g), 0, None))
+        sig = np.hypot(sig, unc.sigma_point_m)  # the curve's and one point's own scatter
+    elif unc is not None:
+        sig[:] = unc.sigma_point_m
+    return s, wire.to_enu(s, z), sig
+
+
+def wire_clearance(wire_id: int, wire: WireResult, surface: Surface,
+                   minimum_m: float | None = None) -> WireClearance:
+    from scipy.spatial import cKDTree
+
+    s, pts, sig_w = wire_metres(wire)
+    n = len(s)
+    vert, short, sig = (np.full(n, np.nan) for _ in range(3))
+    sp = surface.points_enu
+    if len(sp):
+        tree2 = cKDTree(sp[:, :2])
+        for i, p in enumerate(pts):
+            idx = np.asarray(tree2.query_ball_point(p[:2], CELL_RADIUS_M), int)
+            if len(idx) < MIN_POINTS:
+                continue
+            cell = sp[idx]
+            under = cell[cell[:, 2] < p[2]]
+            if len(under) < MIN_POINTS:
+                continue
+            top = np.sort(under[:, 2])[-MIN_POINTS:]
+            vert[i] = p[2] - top[-1]
+            short[i] = float(np.min(np.linalg.norm(under - p, axis=1)))
+            sig_s = float(np.std(top))
+            sig[i] = np.hypot(sig_w[i] if np.isfinite(sig_w[i]) else 0.0, sig_s)
+    wc = WireClearance(wire_id, surface.name, s, pts, vert, short, sig)
+    if minimum_m is not None:
+        wc.violations = violations(wc, minimum_m)
+    return wc
+
+
+def violations(wc: WireClearance, minimum_m: float) -> list[dict]:
+    """Stretches whose clearance is below ``minimum_m`` or within one sigma of it;
+    ``certain`` when the stretch's lowest metre is below it by more than one sigma."""
+    out: list[dict] = []
+    v, sg = wc.vertical_m, np.nan_to_num(wc.sigma_m)
+    below = np.isfinite(v) & (v - sg < minimum_m)
+    i = 0
+    while i < len(v):
+        if not below[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < len(v) and below[j + 1]:
+            j += 1
+        k = i + int(np.nanargmin(v[i:j + 1]))
+        out.append({"from_enu_m": np.round(wc.points_enu[i], 2).tolist(),
+                    "to_enu_m": np.round(wc.points_enu[j], 2).tolist(),
+                    "length_m": round(float(wc.s_m[j] - wc.s_m[i]), 2),
+                    "min_vertical_m": round(float(v[k]), 3),
+                    "sigma_m": round(float(sg[k]), 3),
+                    "certain": bool(v[k] + sg[k] < minimum_m),  # its lowest metre surely
+                    "threshold_m": minimum_m})
+        i = j + 1
+    return out
+
+
+def read_ground_las(path: str | Path, georef) -> Surface:
+    """A user's LAS/LAZ surface in ``enu`` (its CRS from its WKT/GeoTIFF VLR; heights
+    as that CRS says; class 2 ground only where the file classifies ground)."""
+    import laspy
+    from pyproj import Transformer
+
+    p = Path(path)
+    if not p.is_file():
+        raise SurfaceError(f"--ground {p}: no such file")
+    try:
+        las = laspy.read(p)
+    except (laspy.errors.LaspyException, OSError, ValueError) as exc:
+        raise SurfaceError(f"--ground {p}: not a LAS file laspy can read ({exc})") from None
+    crs = las.header.parse_crs()
+    if crs is None:
+        raise SurfaceError(f"--ground {p}: the file names no CRS (no WKT or GeoTIFF VLR); "
+                           f"wirescan cannot place it")
+    if georef is None:
+        raise SurfaceError(f"--ground {p}: the flight log has no origin, so the wires are "
+                           f"not on Earth to compare with it")
+    xyz = np.column_stack([np.asarray(las.x), np.asarray(las.y), np.asarray(las.z)])
+    cls = np.asarray(las.classification)
+    if np.any(cls == 2):
+        xyz = xyz[cls == 2]
+    vertical = _vertical_kind(crs)
+    t = Transformer.from_crs(crs.sub_crs_list[0] if crs.is_compound else crs, "EPSG:4326",
+                             always_xy=True)
+    lon, lat = t.transform(xyz[:, 0], xyz[:, 1])
+    h = xyz[:, 2]
+    if vertical == "ellipsoidal":
+        if georef.geoid is None:
+            raise SurfaceError(f"--ground {p}: its heights are ellipsoidal, and no geoid grid "
+                               f"is installed to compare them with the log's (mean sea level)")
+        h = h - georef.geoid.undulation_m(lat, lon)
+    elif vertical not in ("EGM96", "unstated"):
+        raise SurfaceError(f"--ground {p}: its heights ({vertical}) are neither EGM96 nor "
+                           f"ellipsoidal; wirescan converts only those")
+    note = (f"{p.name} states no vertical datum (a 2D CRS): its heights were taken as mean "
+            f"sea level (EGM96)" if vertical == "unstated" else "")
+    return Surface(p.name, georef.to_enu(lat, lon, h), note)
+
+
+def _vertical_kind(crs) -> str:
+    """"EGM96", "ellipsoidal", "unstated" (a 2D CRS) or the vertical CRS's name."""
+    if crs.is_compound:
+        v = crs.sub_crs_list[1]
+        return "EGM96" if v.to_epsg() == 5773 else (v.name or "unknown")
+    if len(crs.axis_info) == 3:
+        return "ellipsoidal"
+    return "unstated"
