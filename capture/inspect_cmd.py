@@ -6,8 +6,13 @@ import argparse
 import json
 from typing import Any
 
-from .flightlog import FlightLog
+from .errors import UntrustworthyLogError
+from .flightlog import FlightLog, contract
 from .summary import summarize
+
+# Metadata a result depends on: damaged, inspect exits non-zero (the log's
+# georeference or frames would be wrong, and a copy or the card may still be good).
+_TRUSTED_METADATA = (contract.META_FLIGHT, contract.META_ORIGIN, contract.META_CAMERA_MOUNT)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,12 +27,24 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Print the summary; then, if part of the log cannot be trusted (a photo that does
+    not decode, damaged origin, mount or flight metadata), say so in one line and exit
+    2. A cut or damaged file whose kept records are sound exits 0: what was lost is in
+    the summary, and what is there can be used."""
     flight = FlightLog.open(args.log)
     summary = summarize(flight, check_images=not args.no_decode)
     if args.json:
         print(json.dumps(summary, indent=2))
     else:
-        print(format_text(summary))
+        print(format_text(summary), flush=True)
+    problems = [b["reason"] for b in summary["photos"]["bad"]]
+    problems += [f"the '{name}' metadata record {why} (not used)"
+                 for name, why in summary["metadata_problems"].items()
+                 if name in _TRUSTED_METADATA]
+    if problems:
+        more = f" (and {len(problems) - 1} more problem(s), listed above)" if \
+            len(problems) > 1 else ""
+        raise UntrustworthyLogError(flight.path, problems[0] + more)
     return 0
 
 
@@ -43,8 +60,20 @@ def format_text(s: dict[str, Any]) -> str:
     rec = s["recovery"]
     if rec["recovered"]:
         lost = f", about {rec['approx_lost_s']:.1f} s" if rec["approx_lost_s"] is not None else ""
-        add(f"  CUT AND RECOVERED: {rec['reason']}; kept every complete message up to "
-            f"{rec['last_message_utc']}, lost {rec['lost_bytes']} bytes{lost}")
+        if rec["damaged"]:
+            regions = [d for d in rec["damage"] if not d["repaired"]]
+            photos = "unknown" if rec["photos_lost"] is None else str(rec["photos_lost"])
+            seqs = f" (seq {', '.join(map(str, rec['lost_seqs']))})" if rec["lost_seqs"] else ""
+            add(f"  DAMAGED AND RECOVERED: {len(regions)} unreadable region(s) "
+                f"({sum(d['lost_bytes'] for d in regions)} bytes) skipped, every record "
+                f"after them read; photos lost: {photos}{seqs}; summary {rec['summary']}")
+            for d in rec["damage"][:10]:
+                state = "read around" if d["repaired"] else f"{d['lost_bytes']} bytes skipped"
+                add(f"    {d['what']} at byte {d['start_byte']}: {d['detail']} ({state})")
+        if rec["cut"]:
+            reason = "the file ends before its footer" if rec["damaged"] else rec["reason"]
+            add(f"  CUT AND RECOVERED: {reason}; kept every complete message up to "
+                f"{rec['last_message_utc']}, lost {rec['cut_bytes']} bytes at the end{lost}")
     else:
         add("  file complete (summary and footer present)")
     ph = s["photos"]
@@ -53,6 +82,8 @@ def format_text(s: dict[str, Any]) -> str:
     add(f"Photos: {ph['count']} (seq {ph['seq_first']}..{ph['seq_last']}), "
         f"{ph['with_capture_record']} with pose prior{decoded}, "
         f"mean {ph['mean_bytes'] / 1e3:.0f} kB")
+    for b in ph["bad"]:
+        add(f"  BAD PHOTO: {b['reason']}")
     cal = s["calibration"]
     if cal:
         d = ", ".join(f"{v:.4g}" for v in cal["D"])
@@ -61,8 +92,14 @@ def format_text(s: dict[str, Any]) -> str:
             f"{cal['distortion_model']} [{d}]" + (f" ({cal['changes']} changes)"
                                                    if cal["changes"] else ""))
     o = s["origin"]
-    add(f"Origin: {o['lat_deg']:.7f}, {o['lon_deg']:.7f}, {o['alt_m']:.2f} m AMSL" if o
-        else "Origin: missing (results cannot be geo-referenced)")
+    if o and "damaged" in o:
+        add(f"Origin: DAMAGED, not used: {o['damaged']}")
+    else:
+        add(f"Origin: {o['lat_deg']:.7f}, {o['lon_deg']:.7f}, {o['alt_m']:.2f} m AMSL" if o
+            else "Origin: missing (results cannot be geo-referenced)")
+    m = s["camera_mount"]
+    if m and "damaged" in m:
+        add(f"Camera mount: DAMAGED, not used: {m['damaged']}")
     pr = s["priors"]
     add("")
     add(f"Pose priors ({pr['count']}):       median     worst")

@@ -29,7 +29,7 @@ def test_every_topic_round_trips(full_log: Path) -> None:
     log = FlightLog.open(full_log)
     counts = {t: info.count for t, info in log.topics.items()}
     assert counts == {
-        contract.TOPIC_CALIBRATION: 1, contract.TOPIC_IMAGE: 3, contract.TOPIC_CAPTURE: 3,
+        contract.TOPIC_CALIBRATION: 1 + 3, contract.TOPIC_IMAGE: 3,  # a copy in each photo chunk contract.TOPIC_CAPTURE: 3,
         contract.TOPIC_CAMERA_POSE: 3, contract.TOPIC_FIX: 3, contract.TOPIC_VEHICLE_POSE: 30,
         "/mavlink/ATTITUDE": 30, contract.TOPIC_EVENT: 1,
         # body -> camera once, enu -> body with each vehicle pose and each photo
@@ -76,7 +76,7 @@ def test_image_messages_follow_the_contract(full_log: Path) -> None:
     with open(full_log, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
-        assert summary is not None and summary.statistics.message_count == 74 + 34  # + /tf
+        assert summary is not None and summary.statistics.message_count == 74 + 34 + 3  # + /tf, + calibration copies
         assert reader.get_header().profile == ""
         for schema, channel, message in reader.iter_messages(topics=[contract.TOPIC_IMAGE]):
             assert schema.encoding == "protobuf"

@@ -21,7 +21,7 @@ import math
 import os
 from array import array
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import cv2
@@ -133,7 +133,14 @@ class Photo:
     def decode(self, flags: int = cv2.IMREAD_COLOR) -> np.ndarray:
         """The image as a numpy array (BGR by default); a typed error if it does not decode."""
         buf = np.frombuffer(self.data, dtype=np.uint8)
-        img = cv2.imdecode(buf, flags) if buf.size else None
+        try:
+            img = cv2.imdecode(buf, flags) if buf.size else None
+        except cv2.error as exc:  # e.g. a reduced-size decode of a 1x1 PNG
+            if flags == cv2.IMREAD_COLOR:
+                raise UndecodableImageError(
+                    self.log_path, self.seq, f"photo seq {self.seq} ({len(self.data)} bytes) "
+                    f"does not decode as {self.format} ({exc.err})") from None
+            img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
         if img is None:
             raise UndecodableImageError(
                 self.log_path,
@@ -162,6 +169,7 @@ class FlightLog:
         self.metadata_verified: set[str] = set()
         # photo messages that could not be read as a foxglove.CompressedImage: (seq, why)
         self.unreadable_photos: list[tuple[int, str]] = []
+        self._damaged_metadata: dict[str, dict[str, str]] = {}
         self._captures_by_key: dict[tuple[int, int], CaptureRecord] = {}
 
     # ------------------------------------------------------------------ opening
@@ -234,6 +242,10 @@ class FlightLog:
             problem = contract.metadata_problem(record.name, data, declared)
             name = record.name if problem is None else \
                 contract.closest_metadata_name(record.name)
+            if name == contract.META_CHANNEL:  # used by the scan only; a damaged one is said
+                if problem is not None:
+                    self.metadata_problems[name] = problem
+                continue
             if problem is None:
                 self.metadata[name] = data
                 self.metadata_problems.pop(name, None)
@@ -243,6 +255,7 @@ class FlightLog:
                 self.metadata.pop(name, None)
                 self.metadata_verified.discard(name)
                 self.metadata_problems[name] = problem
+                self._damaged_metadata[name] = data
         # records the scan could not even parse: named by the summary's index where it has one
         index = {m.offset: m.name for m in end.summary.metadata_indexes} if end.summary else {}
         for d in end.damage:
@@ -271,7 +284,12 @@ class FlightLog:
             if topic == contract.TOPIC_CAPTURE:
                 self.captures.append(CaptureRecord.from_json(msg))
             elif topic == contract.TOPIC_CALIBRATION:
-                self.calibrations.append(foxglove.calibration_from_message(msg))
+                cal = foxglove.calibration_from_message(msg)
+                last = self.calibrations[-1] if self.calibrations else None
+                # a writer may repeat the calibration (wirescan's does, in every photo's
+                # chunk): only a change is a new one
+                if last is None or replace(last, stamp_ns=cal.stamp_ns) != cal:
+                    self.calibrations.append(cal)
             elif topic == contract.TOPIC_EVENT:
                 self.events.append(LogMessage(topic, schema.name if schema else "",
                                               record.log_time, record.publish_time,
@@ -289,9 +307,15 @@ class FlightLog:
         flight = self.metadata.get(contract.META_FLIGHT)
         problem = self.metadata_problems.get(contract.META_FLIGHT)
         if flight is None and problem is not None:
-            raise DamagedMetadataError(self.path, contract.META_FLIGHT,
-                                       f"the 'flight' metadata record {problem}: its format "
-                                       "and version cannot be trusted")
+            # Damaged: its other values are not used, but a format and major version that
+            # still read exactly as this reader's are (one flip cannot make them so).
+            damaged = self._damaged_metadata.get(contract.META_FLIGHT, {})
+            if damaged.get("format") != contract.FORMAT or \
+                    damaged.get("version", "").split(".")[0] != str(contract.MAJOR_VERSION):
+                raise DamagedMetadataError(self.path, contract.META_FLIGHT,
+                                           f"the 'flight' metadata record {problem}: its "
+                                           "format and version cannot be trusted")
+            return
         if flight is None:
             raise WrongFormatError(self.path, "an MCAP file but not a wirescan flight log "
                                    "(no 'flight' metadata record)")
@@ -507,8 +531,7 @@ def _records(path: str, end: ScanEnd, metadata: list[Metadata]
                 known = _channel_from_metadata(record)
                 if known is not None:
                     fallback[known[0].id] = known
-            else:
-                metadata.append(record)
+            metadata.append(record)
         elif isinstance(record, Header):
             yield None, None, record  # type: ignore[misc]
 

@@ -330,14 +330,18 @@ def _read_at(f: IO[bytes], pos: int, size: int) -> _Read:
     body = pos + _PREFIX.size
     record_end = body + length if body + length <= size else None
     name = _NAMES.get(opcode, f"record 0x{opcode:02x}")
-    if opcode == Opcode.CHUNK or (opcode not in _DATA_OPCODES and opcode < 0x80):
+    if opcode == Opcode.CHUNK or opcode not in _DATA_OPCODES:
+        # a chunk, or a record type this scanner does not know: a chunk whose type byte
+        # was hit reads whole by its own lengths and CRC (an application record, 0x80 and
+        # up, cannot pass for one)
         try:
             return _read_chunk(f, pos, size, opcode, length)
         except _Bad as bad:
             if opcode == Opcode.CHUNK:
                 bad.record_end = record_end
                 raise
-        raise _Bad("record", f"unknown record type 0x{opcode:02x}", record_end=record_end)
+        if opcode < 0x80:
+            raise _Bad("record", f"unknown record type 0x{opcode:02x}", record_end=record_end)
     if record_end is None:
         raise _Bad(name, f"cut inside a {name} record", incomplete=True)
     if opcode in _FIXED_LENGTH and length != _FIXED_LENGTH[opcode]:

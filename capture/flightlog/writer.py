@@ -9,8 +9,9 @@ process or a power cut loses at most the last second and never a photo whose
 
 For a reader that meets damaged bytes later (see ``scan``): each photo gets a
 chunk of its own (the open chunk is closed before it; its image, capture
-record, camera pose and frame transform go in together), so a damaged chunk
-costs at most one photo; every metadata record carries a ``crc32``; and each
+record, camera pose, frame transform and a copy of the calibration in force go
+in together), so a damaged chunk costs at most one photo and no photo depends
+on another chunk; every metadata record carries a ``crc32``; and each
 channel's topic and schema are also written as ``wirescan.channel`` metadata
 outside the chunks, so that a damaged chunk does not take a channel's
 definition with it.
@@ -153,6 +154,7 @@ class FlightLogWriter:
             contract.META_CHECKSUM_DECLARATION: contract.META_CHECKSUM_KEY,
         }
         self._mount = camera_mount
+        self._calibration: Calibration | None = None
         self._initial_metadata: list[tuple[str, dict[str, str]]] = [
             (contract.META_FLIGHT, self._flight)
         ]
@@ -264,6 +266,7 @@ class FlightLogWriter:
     def write_calibration(self, cal: Calibration, stamp_ns: int | None = None) -> None:
         stamp = self._clock() if stamp_ns is None else stamp_ns
         msg = foxglove.calibration_message(cal, stamp)
+        self._calibration = cal
         self._message(contract.TOPIC_CALIBRATION, contract.SCHEMA_CALIBRATION, msg, stamp)
 
     def write_photo(self, data: bytes, capture: CaptureRecord | None, *, seq: int,
@@ -277,6 +280,10 @@ class FlightLogWriter:
             raise ValueError("capture record's seq/stamp_ns must equal the photo's")
         now = self._clock()
         extra: list[tuple[str, str, Any, int, int]] = []
+        if self._calibration is not None:  # the reader folds identical copies into one
+            extra.append((contract.TOPIC_CALIBRATION, contract.SCHEMA_CALIBRATION,
+                          foxglove.calibration_message(self._calibration, stamp_ns), stamp_ns,
+                          seq))
         if capture is not None:
             extra.append((contract.TOPIC_CAPTURE, contract.SCHEMA_CAPTURE, capture.to_json(),
                           stamp_ns, seq))
