@@ -11,10 +11,12 @@ from pathlib import Path
 
 from capture.errors import WirescanError
 
+from .georef import Heights
 from .importer.import_cmd import add_import_options, flight_log_for
-from .outputs import reconstruction_json, write_outputs
+from .outputs import OutputOptions, assess, check_output_options, reconstruction_json, write_outputs
 from .reconstruct import SOLVERS, ProcessConfig, reconstruct
-from .report import write_report
+from .report import write_failure_report, write_report
+from .run_record import RunRecord
 from .segment import METHODS
 from .sfm import SfmConfig
 
@@ -44,6 +46,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sift-max-size", type=int, default=SfmConfig().max_image_size,
                    help="longest image side for SIFT extraction (px, default %(default)s)")
     add_import_options(p)
+    p.add_argument("--crs", metavar="EPSG:CODE", default=None,
+                   help="horizontal CRS of wires.las (pyproj; default: the origin's UTM zone)")
+    p.add_argument("--heights", choices=[h.value for h in Heights], default=Heights.MSL.value,
+                   help="heights of wires.las: 'msl' (default, as the log: EGM96) or "
+                   "'ellipsoidal' (WGS84; needs the EGM96 geoid grid, Debian's proj-data)")
+    p.add_argument("--clearance-min", type=float, default=None, metavar="M",
+                   help="flag every wire stretch with less clearance than M metres")
+    p.add_argument("--ground", type=Path, default=None, metavar="LAS",
+                   help="a surface of your own (LAS/LAZ with a CRS) for the clearance")
+    p.add_argument("--report-assets", action="store_true",
+                   help="photos of the report in OUT/report-assets/ (default: embedded)")
+    p.add_argument("--mcap", type=Path, default=None, metavar="OUT/result.mcap",
+                   help="also write the result as a foxglove.SceneUpdate MCAP")
     p.set_defaults(func=run)
 
 
@@ -62,23 +77,39 @@ def run(args: argparse.Namespace) -> int:
                         sfm=SfmConfig(max_image_size=args.sift_max_size),
                         paper=replace(base.paper, lam=args.lam,
                                       max_evaluations=args.max_evaluations))
+    opts = OutputOptions(crs=args.crs, heights=Heights(args.heights),
+                         clearance_min_m=args.clearance_min, ground_las=args.ground,
+                         report_assets=args.report_assets, mcap=args.mcap)
+    check_output_options(opts)  # a wrong --crs or a missing geoid: before the long run
     start = time.monotonic()
 
     def progress(text: str) -> None:
         print(f"[{time.monotonic() - start:6.1f} s] {text}", file=sys.stderr, flush=True)
 
-    args.log = flight_log_for(args, out, progress)  # a photo folder: imported first
-    rec = reconstruct(args.log, out / "work", cfg, progress)
-    data = reconstruction_json(rec)
-    write_outputs(out, rec)
-    progress("report: overlays, views, sag profiles")
-    report = write_report(out, rec, data)
+    record = RunRecord(str(args.log))
+    try:
+        args.log = flight_log_for(args, out, progress)  # a photo folder: imported first
+        record.log_path = str(args.log)
+        rec = reconstruct(args.log, out / "work", cfg, progress, record=record)
+        assessment = assess(rec, opts)
+        data = reconstruction_json(rec, opts, assessment)
+        write_outputs(out, rec, opts, assessment)
+        progress("report: overlays, views, sag and clearance profiles")
+        report = write_report(out, rec, data, assessment, record, opts)
+    except BaseException as exc:  # every run leaves a report, the error in words
+        if not isinstance(exc, KeyboardInterrupt):
+            report = write_failure_report(out, record, exc, cfg, args.report_assets)
+            print(f"report: {report}", file=sys.stderr)
+        raise
     for w in data["wires"]:
         c = w["catenary"]
         sag = f"sag {c['sag_m']:.2f} m, lowest {min(p[2] for p in w['points_enu_m']):.2f} m" \
             if c else "no catenary"
         print(f"wire {w['id']}: {len(w['support_images'])} photos, {sag}", file=sys.stderr)
-    for text in rec.warnings:
+    for w in data["doubtful_wires"]:
+        print(f"wire {w['id']}: implausible, kept apart: "
+              f"{'; '.join(w['plausibility']['reasons'])}", file=sys.stderr)
+    for text in data["warnings"]:
         print(f"warning: {text}", file=sys.stderr)
     print(f"{len(data['wires'])} wire(s) -> {out / 'reconstruction.json'}; report: {report}")
     return 0

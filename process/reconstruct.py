@@ -24,6 +24,7 @@ from .fast_solver import FastConfig, Solution, solve_fast
 from .paper_solver import PaperConfig, solve_paper
 from .prior_points import triangulate_from_priors
 from .problem import Problem, Track, eps_p, eps_w, initial_state
+from .run_record import RunRecord, sfm_summary
 from .segment import SegmentConfig, segment
 from .segment_ridge import RidgeConfig
 from .sfm import SfmConfig, SfmError, image_name, run_sfm
@@ -89,12 +90,17 @@ class Reconstruction:
 
 
 def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = ProcessConfig(),
-                progress: Callable[[str], None] = print) -> Reconstruction:
+                progress: Callable[[str], None] = print,
+                record: RunRecord | None = None) -> Reconstruction:
+    """``record`` (optional) is filled as the run goes: a run that ends in an error
+    still has what it did for its report."""
     if cfg.solver not in SOLVERS:
         raise ProcessError(f"unknown solver {cfg.solver!r}; use one of {', '.join(SOLVERS)}")
     t_start = time.monotonic()
     seconds: dict[str, float] = {}
     warnings: list[str] = []
+    rr = record if record is not None else RunRecord(str(log_path))
+    rr.seconds, rr.warnings = seconds, warnings
     log = FlightLog.open(log_path)
     if log.recovery is not None:
         warnings.append(f"the log was cut ({log.recovery.reason}); processed what it holds")
@@ -104,6 +110,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     cal = log.calibration
     camera = CameraModel.from_calibration(cal)
     n_total = len(log.photos)
+    rr.camera, rr.photos_total = camera, n_total
     if n_total == 0:
         raise ProcessError(f"{log_path}: the log holds no photos")
     if n_total == 1:
@@ -113,6 +120,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     # 1. segmentation, one decoded photo at a time (the JPEGs are kept for SfM)
     t = time.monotonic()
     segs: dict[int, Wires2D] = {}
+    rr.segs = segs
     jpegs: list[tuple[int, bytes]] = []
     priors: dict[int, Pose] = {}
     records = {}
@@ -157,9 +165,11 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
                 poses[seq] = priors[seq]
         points_enu, observations = sfm.points_enu, sfm.observations
         eps_sfm = sfm.mean_reprojection_px
+        rr.sfm = sfm_summary(sfm, [p.seq for p in log.photos], warnings)
         progress(f"SfM: {len(sfm.registered)}/{len(jpegs)} photos registered, "
                  f"{len(points_enu)} points, {eps_sfm:.2f} px")
     except SfmError as exc:
+        rr.sfm = {"failed": str(exc)}
         if len(priors) < 2:
             raise ProcessError(f"{log_path}: {exc}, and the log has too few pose priors to "
                                f"go on without it") from exc
