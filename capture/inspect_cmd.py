@@ -41,6 +41,10 @@ def run(args: argparse.Namespace) -> int:
     problems += [f"the '{name}' metadata record {why} (not used)"
                  for name, why in summary["metadata_problems"].items()
                  if name in _TRUSTED_METADATA]
+    for key in ("origin", "camera_mount"):  # unreadable or out of range, checksum or not
+        value = summary[key]
+        if value and "damaged" in value and key not in summary["metadata_problems"]:
+            problems.append(value["damaged"])
     if problems:
         more = f" (and {len(problems) - 1} more problem(s), listed above)" if \
             len(problems) > 1 else ""

@@ -191,6 +191,11 @@ class FlightLog:
                 cut = " (the file was cut before any arrived)" if flight.recovery else ""
                 raise MissingTopicError(path, topic, f"no {topic} messages{cut}: "
                                         "this log holds nothing wirescan can process")
+        if contract.TOPIC_CALIBRATION in require and not flight.calibrations:
+            why = [w for w in flight.warnings if contract.TOPIC_CALIBRATION in w]
+            raise MissingTopicError(path, contract.TOPIC_CALIBRATION,
+                                    f"no usable {contract.TOPIC_CALIBRATION} message"
+                                    + (f": {why[-1]}" if why else ""))
         flight._join_and_warn()
         return flight
 
@@ -285,6 +290,11 @@ class FlightLog:
                 self.captures.append(CaptureRecord.from_json(msg))
             elif topic == contract.TOPIC_CALIBRATION:
                 cal = foxglove.calibration_from_message(msg)
+                if not (cal.width > 0 and cal.height > 0 and len(cal.K) == 9 and
+                        all(math.isfinite(v) for v in cal.K + cal.D) and cal.fx > 0 and
+                        cal.fy > 0):
+                    raise ValueError(f"not a usable calibration ({cal.width}x{cal.height}, "
+                                     f"K {list(cal.K)})")
                 last = self.calibrations[-1] if self.calibrations else None
                 # a writer may repeat the calibration (wirescan's does, in every photo's
                 # chunk): only a change is a new one
@@ -298,7 +308,9 @@ class FlightLog:
             what = f"photo seq {record.sequence}" if topic == contract.TOPIC_IMAGE else \
                 f"a {topic} message"
             if topic == contract.TOPIC_IMAGE:
-                self.unreadable_photos.append((record.sequence, str(exc)))
+                self.unreadable_photos.append(
+                    (record.sequence, f"photo seq {record.sequence} could not be read as a "
+                     f"foxglove.CompressedImage ({exc})"))
             self.warnings.append(f"{what} could not be read ({type(exc).__name__}: {exc}); "
                                  "skipped")
         return None
