@@ -37,6 +37,7 @@ STREAMS = (
 )
 LINK_TIMEOUT_S = 3.0  # three missed 1 Hz heartbeats, and nothing else heard either
 ACK_TIMEOUT_S = 1.0  # resend a SET_MESSAGE_INTERVAL not answered by then
+STATUSTEXT_CHUNKS = 4  # a long STATUSTEXT is cut after 4 chunks (200 bytes)
 LOSS_REPORT_S = 5.0  # sequence losses are summed into one event at most this often
 
 
@@ -53,6 +54,7 @@ class LinkStatus:
     source_received: Counter = field(default_factory=Counter)
     source_lost: Counter = field(default_factory=Counter)
     clock_jumps: int = 0
+    bad_data: int = 0  # bytes pymavlink could not parse as a message (noise, garbage)
 
 
 class VehicleLink(MavlinkWorker):
@@ -80,6 +82,7 @@ class VehicleLink(MavlinkWorker):
         self._lost_reported: Counter = Counter()
         self._received_reported: Counter = Counter()
         self._next_loss_report = 0.0
+        self._statustext_id = 0
 
     def add_listener(self, fn: Callable[[object, int], None]) -> None:
         self._listeners.append(fn)
@@ -115,7 +118,18 @@ class VehicleLink(MavlinkWorker):
                 log.debug("send failed: %s", exc)
 
     def send_statustext(self, severity: int, text: str) -> None:
-        self.send(self.conn.mav.statustext_encode(severity, text[:50].encode()))
+        """STATUSTEXT; a text over 50 bytes goes in chunks (MAVLink 2's ``id`` and
+        ``chunk_seq``, which QGroundControl and MAVProxy join), at most 4 of them."""
+        raw = text.encode()[:STATUSTEXT_CHUNKS * 50]
+        if len(raw) <= 50:
+            self.send(self.conn.mav.statustext_encode(severity, raw))
+            return
+        self._statustext_id = self._statustext_id % 65535 + 1
+        chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
+        if len(chunks[-1]) == 50:
+            chunks.append(b"")  # a chunk with a NUL ends the text
+        for n, chunk in enumerate(chunks):
+            self.send(self.conn.mav.statustext_encode(severity, chunk, self._statustext_id, n))
 
     # ------------------------------------------------------------------ loop
     def _run(self) -> None:
@@ -142,7 +156,10 @@ class VehicleLink(MavlinkWorker):
                 log.debug("receive failed: %s", exc)
                 time.sleep(0.05)
                 continue
-            if msg is None or msg.get_type() == "BAD_DATA":
+            if msg is None:
+                continue
+            if msg.get_type() == "BAD_DATA":
+                self.status.bad_data += 1
                 continue
             self._handle(msg, self.clock.now_ns())
 

@@ -282,7 +282,7 @@ class CaptureSession:
         """Capture cannot go on: stop triggering, say so (log, ground station)."""
         if self.failure is None:
             self.failure = text
-            self.event("error", f"{text}; triggering stopped")
+            self.event("error", f"triggering stopped: {text}")
 
     # ------------------------------------------------------------------ photos
     def take_photo(self) -> bool:
