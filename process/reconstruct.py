@@ -363,5 +363,8 @@ def _drop_ground_structures(problem: Problem, assoc: Association, points_enu, cf
 
 
 def _low_curve(track: Track, h: float) -> str:
+    if h < 0:  # two curves that met on some plane under the ground: no real thing
+        return (f"a curve seen in {track.photos} photos would lie {-h:.1f} m under the ground "
+                f"the SfM points show (curves of different things matched); not taken as a wire")
     return (f"a curve seen in {track.photos} photos runs {h:.1f} m over the ground (a fence, "
             f"kerb or road edge?); not taken as a wire")
