@@ -6,6 +6,7 @@ from __future__ import annotations
 import re
 import shutil
 
+import numpy as np
 import pytest
 from browser import needs_chromium, open_in_chromium
 from conftest import run_cli, write_full_log
@@ -124,3 +125,29 @@ def test_a_wrong_crs_is_refused_before_the_run(tmp_path) -> None:
     res = run_cli("process", str(log), "-o", str(tmp_path / "out"), "--crs", "EPSG:999999")
     assert res.returncode == 2 and "--crs EPSG:999999" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_a_failure_after_sfm_shows_its_summary(tmp_path) -> None:
+    """What the lund photo folder ended in: 25 of 29 photos registered, no wire."""
+    from types import SimpleNamespace
+
+    from process.report import write_failure_report
+    from process.run_record import RunRecord, sfm_summary
+
+    sfm = SimpleNamespace(registered=list(range(25)), unregistered=[25, 26, 27],
+                          points_enu=np.zeros((5321, 3)), mean_reprojection_px=0.84,
+                          alignment=object())
+    warnings = ["photo 28: 4000x3000 does not match the calibration (6000x4000); skipped"]
+    summary = sfm_summary(sfm, list(range(29)), warnings)
+    assert summary["total"] == 29 and summary["registered"] == 25
+    assert summary["left_out"][28].startswith("4000x3000 does not match")
+    assert "could not register" in summary["left_out"][26]
+    rec = RunRecord("lund.mcap", seconds={"segmentation": 40.0, "sfm": 130.0},
+                    warnings=warnings, sfm=summary, photos_total=29)
+    err = RuntimeError("lund.mcap: no wire was seen in two photos; the photos do not overlap "
+                       "on a wire")
+    page = write_failure_report(tmp_path, rec, err).read_text()
+    assert "25 of 29 photos registered, 5321 points, mean reprojection error 0.84 px" in page
+    assert "photo 26: SfM could not register it" in page
+    assert "no wire was seen in two photos" in page
+    assert "which curve is which wire</td><td><b>the run stopped here" in page

@@ -1,0 +1,157 @@
+"""Clearance against the simulator's truth: every wire metre, on scenes with trees,
+bushes and buildings under the line.
+
+    python bench/clearance.py --random 3 --max-megapixels 4
+    python bench/clearance.py --scene drone-3wire --threshold 9.5
+
+Per scene: simulates the flight, runs ``process`` (the reconstruction), measures
+clearance to the SfM points as ``process`` does, and the same clearance on the
+truth: the true wire over the true surface (the terrain, each tree's two
+crossed crown quads as the renderer draws them, roofs, fence tops), with the
+same definition (height over the highest surface point within 2 m
+horizontally). Prints the error metre by metre where the SfM saw the surface
+(p50, p95, worst), the share of wire metres with a clearance, and for the
+threshold (default: the scene's ``min_clearance_m`` + 2 m) how many true
+violation metres were flagged and how many flags lie more than 1 m above it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from process.clearance import CELL_RADIUS_M, Surface, wire_clearance  # noqa: E402
+from process.reconstruct import reconstruct  # noqa: E402
+from sim.scene import cap_megapixels, load_scene  # noqa: E402
+from sim.world import build_world  # noqa: E402
+from sim.world_flight import simulate_world_flight  # noqa: E402
+
+SAMPLE_M = 0.2  # the true surface sampled this finely (the 2 m cell holds ~300 samples)
+
+
+def true_surface(world, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Points of everything solid between ``lo`` and ``hi`` (2D), in enu."""
+    xs = np.arange(lo[0], hi[0], SAMPLE_M)
+    ys = np.arange(lo[1], hi[1], SAMPLE_M)
+    gx, gy = np.meshgrid(xs, ys)
+    parts = [np.column_stack([gx.ravel(), gy.ravel(),
+                              world.terrain.height(gx.ravel(), gy.ravel())])]
+    for tr in world.trees:  # two crossed vertical quads, an ellipse of crown in each
+        r = tr.crown_radius_m
+        c = np.asarray(tr.base_enu_m, float) + [0, 0, tr.height_m - r]
+        if np.any(c[:2] < lo - r) or np.any(c[:2] > hi + r):
+            continue
+        u, v = np.meshgrid(np.arange(-r, r, SAMPLE_M), np.arange(-r, r, SAMPLE_M))
+        inside = (u / r) ** 2 + (v / r) ** 2 <= 1
+        for yaw in (tr.yaw_rad, tr.yaw_rad + math.pi / 2):
+            d = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+            parts.append(c + np.outer(u[inside], d) + np.outer(v[inside], [0, 0, 1.0]))
+        trunk = np.arange(0, tr.height_m - r, SAMPLE_M)
+        parts.append(np.asarray(tr.base_enu_m) + np.outer(trunk, [0, 0, 1.0]))
+    for b in world.buildings:
+        base = np.asarray(b.corners_enu_m, float)
+        a, e1, e2 = base[0], base[1] - base[0], base[3] - base[0]
+        s, t = np.meshgrid(np.arange(0, 1, SAMPLE_M / np.linalg.norm(e1)),
+                           np.arange(0, 1, SAMPLE_M / np.linalg.norm(e2)))
+        roof = a + np.outer(s.ravel(), e1) + np.outer(t.ravel(), e2) + [0, 0, b.height_m]
+        parts.append(roof)
+    for f in world.fences:
+        posts = np.asarray(f.posts_enu_m, float)
+        for p0, p1 in zip(posts[:-1], posts[1:]):
+            k = np.linspace(0, 1, max(2, int(np.linalg.norm(p1 - p0) / SAMPLE_M)))
+            parts.append(p0 + np.outer(k, p1 - p0) + [0, 0, f.height_m])
+    pts = np.vstack(parts)
+    keep = np.all((pts[:, :2] >= lo) & (pts[:, :2] <= hi), axis=1)
+    return pts[keep]
+
+
+def true_clearance(points_enu: np.ndarray, truth_wire: np.ndarray, surface: np.ndarray
+                   ) -> np.ndarray:
+    """At each of our wire metres (x, y): the true wire's height there (the nearest true
+    wire point horizontally) over the highest true surface point within 2 m under it."""
+    from scipy.spatial import cKDTree
+
+    tw = cKDTree(truth_wire[:, :2])
+    ts = cKDTree(surface[:, :2])
+    out = np.full(len(points_enu), np.nan)
+    for i, p in enumerate(points_enu):
+        _, j = tw.query(p[:2])
+        z = truth_wire[j, 2]
+        idx = ts.query_ball_point(p[:2], CELL_RADIUS_M)
+        under = surface[idx][surface[idx][:, 2] < z]
+        if len(under):
+            out[i] = z - under[:, 2].max()
+    return out
+
+
+def bench(scene, out: Path, threshold: float | None) -> dict:
+    t0 = time.monotonic()
+    log, truth_path = simulate_world_flight(scene, out, progress=lambda s: None)
+    rec = reconstruct(log, out / "work", progress=lambda s: None)
+    truth = json.loads(truth_path.read_text())
+    world = build_world(scene)
+    thr = threshold if threshold is not None else scene.terrain.min_clearance_m + 2.0
+    sfm = Surface("SfM points", rec.sfm_points)
+    errs, seen, n_metres = [], 0, 0
+    true_viol = flagged_true = false_flags = 0
+    for w in rec.wires:
+        mid = w.points_enu.mean(axis=0)
+        tw = min(truth["wires"], key=lambda t: float(np.min(np.linalg.norm(
+            np.asarray(t["points_enu_m"]) - mid, axis=1))))
+        tpts = np.asarray(tw["points_enu_m"], float)
+        wc = wire_clearance(0, w, sfm, thr)
+        lo = wc.points_enu[:, :2].min(axis=0) - CELL_RADIUS_M - 1
+        hi = wc.points_enu[:, :2].max(axis=0) + CELL_RADIUS_M + 1
+        true = true_clearance(wc.points_enu, tpts, true_surface(world, lo, hi))
+        n_metres += len(true)
+        ok = np.isfinite(wc.vertical_m) & np.isfinite(true)
+        seen += int(np.isfinite(wc.vertical_m).sum())
+        errs.extend((wc.vertical_m[ok] - true[ok]).tolist())
+        flag = np.isfinite(wc.vertical_m) & (wc.vertical_m - np.nan_to_num(wc.sigma_m) < thr)
+        true_viol += int(np.sum(true < thr))
+        flagged_true += int(np.sum((true < thr) & flag))
+        false_flags += int(np.sum((true > thr + 1.0) & flag))
+    e = np.abs(np.asarray(errs))
+    return {"scene": scene.name, "wires": len(rec.wires), "true_wires": len(truth["wires"]),
+            "metres": n_metres, "seen_fraction": round(seen / max(n_metres, 1), 3),
+            "err_p50_m": round(float(np.percentile(e, 50)), 3) if len(e) else None,
+            "err_p95_m": round(float(np.percentile(e, 95)), 3) if len(e) else None,
+            "err_max_m": round(float(e.max()), 3) if len(e) else None,
+            "bias_m": round(float(np.median(errs)), 3) if len(e) else None,
+            "threshold_m": thr, "true_violation_metres": true_viol,
+            "flagged_of_them": flagged_true, "flags_1m_above": false_flags,
+            "seconds": round(time.monotonic() - t0, 1)}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    which = ap.add_mutually_exclusive_group(required=True)
+    which.add_argument("--scene", nargs="+")
+    which.add_argument("--random", type=int, nargs="+", metavar="SEED")
+    ap.add_argument("--max-megapixels", type=float, default=4.0)
+    ap.add_argument("--threshold", type=float, default=None)
+    ap.add_argument("--out", type=Path, default=Path("/tmp/wirescan-bench-clearance"))
+    args = ap.parse_args()
+    if args.random is not None:
+        from sim.random_scene import random_scene
+
+        scenes = [random_scene(s) for s in args.random]
+    else:
+        scenes = [load_scene(s) for s in args.scene]
+    for sc in scenes:
+        sc = cap_megapixels(sc, args.max_megapixels)
+        row = bench(sc, args.out / sc.name, args.threshold)
+        print(json.dumps(row), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
