@@ -1,154 +1,303 @@
-"""Segmentation accuracy and speed, `paper` and `default` side by side.
+"""Segmentation on real photos it was not trained on: `paper` and `default` side by side.
 
-    .venv/bin/python bench/segmentation.py [--pldm N] [--no-speed]
+    .venv/bin/python bench/segmentation.py [--folds 5] [--no-speed] [--train]
 
-PLDM (50 real UAV photos): ODS precision / recall / F1 with the dataset's
-protocol (process/seg_eval.py); TTPLA samples (4K, cable polygons): recall of
-cable centre pixels and precision of detected pixels within 0.0075 x diagonal
-of a cable polygon; simulator photos: wires found vs true, false wires, and the
-median distance of detected points to the projected true wire. Then time per photo
-at 540x360, 3840x2160 and 6000x4000.
+Data (bench/seg_datasets.py): PLD-UAV PLDM (50), Yetgin & Gerek / mendeley-pl (80, half
+without any wire), TTPLA samples (8 x 3840x2160). Scores: ODS F as PLD-UAV scores it
+(one-to-one match within 0.0075 x diagonal, best data-set-wide threshold; PLDM curves
+drawn as their two edges, the others as centre lines), F at the fixed report threshold
+(confidence >= 0.5), and on TTPLA cables found / labelled and curves off every cable.
+
+`default`'s curve classifier (process/seg_confidence.py) is chosen by k-fold cross-
+validation: every photo's curves are scored by a model fitted on the other folds only,
+and every number printed for `default` comes from those held-back folds. A second table
+leaves a whole data set out of training. `--train` then fits the shipped model on all
+three sets and writes process/seg_confidence.json.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import hashlib
 import json
+import pickle
+import sys
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from process.seg_eval import best_f1, edges_map, load_pldm_gt, match_counts
-from process.segment import SegmentConfig, segment
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from seg_datasets import CABLE_FOUND_FRAC, ON_WIRE_FRAC, Photo, load  # noqa: E402
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+from process.seg_confidence import MODEL_PATH, fit  # noqa: E402
+from process.seg_eval import best_f1, edges_map, match_counts  # noqa: E402
+from process.segment import SegmentConfig, segment  # noqa: E402
+from process.segment_ridge import RidgeConfig  # noqa: E402
+from process.wires2d import Wires2D  # noqa: E402
+
 METHODS = ("paper", "default")
+REPORT_THRESHOLD = 0.5  # RidgeConfig.min_confidence: a curve more likely a wire than not
+L2 = 3.0  # the classifier's ridge penalty, chosen by the inner folds (see choose_l2)
+CACHE = Path("/tmp/wirescan-seg-bench")
+# which data chose what: printed with the results
+PROVENANCE = """constants and where they were chosen:
+  detector (sigmas, hysteresis percentiles, grouping tolerances; process/segment_ridge.py):
+      set by hand on PLDM and the simulator in earlier rounds, before these folds existed;
+      they are the same for every fold (not cross-validated)
+  classifier coefficients (process/seg_confidence.py): fitted on the training folds only
+  classifier L2 penalty: chosen inside the training folds (inner 4-fold split)
+  report threshold 0.5: not tuned (a calibrated probability: more likely a wire than not)
+  match tolerance 0.0075 x diagonal, cable found at >= 50 % of its centre line, curve on a
+      wire at >= 50 % of its points: the benchmark's and this bench's definitions"""
 
 
-def pldm(n: int) -> dict[str, object]:
-    photos = sorted((DATA / "pld-uav-pldm/PLDM/test").glob("*.jpg"))[:n]
-    out = {}
-    for m in METHODS:
-        results = []
-        for p in photos:
-            gt = load_pldm_gt(str(DATA / "pld-uav-pldm/PLDM/test_gt" / (p.stem + ".mat")))
-            img = cv2.imread(str(p))
-            results.append((segment(img, SegmentConfig(method=m)), gt))
-        out[m] = best_f1(results)
+def candidate_config() -> SegmentConfig:
+    """Every candidate curve the detector hands to the classifier, unclassified."""
+    return SegmentConfig(ridge=RidgeConfig(min_confidence=0.0, classify=False))
+
+
+def on_truth_frac(photo: Photo, dist: np.ndarray, pts: np.ndarray, width_px: float) -> float:
+    """Fraction of a curve's points within tolerance of the truth (PLDM: of an edge)."""
+    h, w = dist.shape
+    q = np.clip(np.round(pts).astype(int), 0, [w - 1, h - 1])
+    tol = photo.tolerance_px + (0.5 * width_px if photo.two_edges else 0.0)
+    return float((dist[q[:, 1], q[:, 0]] <= tol).mean())
+
+
+def candidates(photos: list[Photo]) -> list[dict]:
+    """Per photo: its candidate curves (features, label) and the seconds taken; cached by
+    the detector's code and configuration."""
+    src = (Path(__file__).resolve().parents[1] / "process")
+    key = hashlib.sha1(repr(candidate_config()).encode() + b"".join(
+        (src / f).read_bytes() for f in ("segment_ridge.py", "seg_features.py", "segment.py")
+    )).hexdigest()[:12]
+    path = CACHE / f"candidates-{key}.pkl"
+    if path.exists():
+        cached = pickle.loads(path.read_bytes())
+        if [c["name"] for c in cached] == [f"{p.dataset}/{p.name}" for p in photos]:
+            return [{**c, "photo": p} for c, p in zip(cached, photos)]
+    out = []
+    for p in photos:
+        img = p.image()
+        t = time.perf_counter()
+        wires = segment(img, candidate_config())
+        seconds = time.perf_counter() - t
+        dist = p.truth_distance()
+        for wi in wires.wires:
+            wi.extra["on_truth"] = on_truth_frac(p, dist, wi.points_px, wi.width_px)
+        wires.strength = None  # not needed here; 8 MB a 4K photo
+        out.append({"name": f"{p.dataset}/{p.name}", "photo": p, "wires": wires,
+                    "seconds": seconds})
+        print(f"  {p.dataset} {p.name}: {len(wires.wires)} candidates ({seconds:.2f} s)",
+              file=sys.stderr, flush=True)
+    CACHE.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(pickle.dumps([{k: v for k, v in it.items() if k != "photo"}
+                                   for it in out]))
     return out
 
 
-def ttpla() -> dict[str, tuple[float, float]]:
-    out = {}
-    files = sorted((DATA / "ttpla-samples").glob("*.jpg"))
-    for m in METHODS:
-        tp = npred = hit = ngt = 0
-        for p in files:
-            img = cv2.imread(str(p))
-            ann = json.loads(p.with_suffix(".json").read_text())
-            mask = np.zeros(img.shape[:2], np.uint8)
-            for shape in ann["shapes"]:
-                if shape["label"] == "cable":
-                    cv2.fillPoly(mask, [np.round(np.array(shape["points"])).astype(np.int32)], 1)
-            from process.seg_eval import thin
+def _rows(items: list[dict]) -> tuple[list[dict], np.ndarray]:
+    rows = [wi.extra["features"] for it in items for wi in it["wires"].wires]
+    labels = np.array([wi.extra["on_truth"] >= ON_WIRE_FRAC for it in items
+                       for wi in it["wires"].wires], float)
+    return rows, labels
 
-            gt = thin(mask > 0)
-            pred = edges_map(segment(img, SegmentConfig(method=m)), 0.0, two_edges=False)
-            a, b, c, d = match_counts(pred, gt)
-            tp, npred, hit, ngt = tp + a, npred + b, hit + c, ngt + d
-        out[m] = (tp / max(npred, 1), hit / max(ngt, 1))
+
+def _log_loss(model, items: list[dict]) -> float:
+    rows, y = _rows(items)
+    if not rows:
+        return 0.0
+    p = np.clip(model.probability(rows), 1e-6, 1 - 1e-6)
+    return float(-np.mean(y * np.log(p) + (1 - y) * np.log(1 - p)))
+
+
+def folds_of(items: list[dict], k: int) -> np.ndarray:
+    """Fold of each photo: every data set dealt round the k folds in its own order."""
+    fold = np.zeros(len(items), int)
+    seen: dict[str, int] = {}
+    for i, it in enumerate(items):
+        ds = it["photo"].dataset
+        fold[i] = seen.get(ds, 0) % k
+        seen[ds] = seen.get(ds, 0) + 1
+    return fold
+
+
+def choose_l2(train: list[dict], grid=(0.3, 1.0, 3.0, 10.0, 30.0)) -> float:
+    """The penalty with the lowest held-out log loss on an inner 4-fold split of ``train``."""
+    inner = folds_of(train, 4)
+    best, best_loss = L2, np.inf
+    for l2 in grid:
+        loss = 0.0
+        for f in range(4):
+            tr = [it for it, g in zip(train, inner) if g != f]
+            te = [it for it, g in zip(train, inner) if g == f]
+            rows, y = _rows(tr)
+            if y.min() == y.max():
+                continue
+            loss += _log_loss(fit(rows, y, l2), te) * len(_rows(te)[1])
+        if loss < best_loss:
+            best, best_loss = l2, loss
+    return best
+
+
+def held_back(items: list[dict], groups: np.ndarray) -> list[Wires2D]:
+    """Each photo's curves with the confidence of a model that never saw its group."""
+    out: list[Wires2D | None] = [None] * len(items)
+    for g in np.unique(groups):
+        train = [it for it, gi in zip(items, groups) if gi != g]
+        rows, y = _rows(train)
+        model = fit(rows, y, choose_l2(train))
+        for i in np.flatnonzero(groups == g):
+            wires = items[i]["wires"]
+            new = [dataclasses.replace(wi, confidence=float(p)) for wi, p in
+                   zip(wires.wires, model.probability([wi.extra["features"]
+                                                        for wi in wires.wires]))]
+            out[i] = dataclasses.replace(wires, wires=new)
+    return out  # type: ignore[return-value]
+
+
+def report(photos: list[Photo], preds: list[Wires2D], threshold: float) -> dict[str, dict]:
+    """Per data set: ODS and fixed-threshold P/R/F; TTPLA cables found and curves off."""
+    out: dict[str, dict] = {}
+    for ds in sorted({p.dataset for p in photos}):
+        idx = [i for i, p in enumerate(photos) if p.dataset == ds]
+        two = photos[idx[0]].two_edges
+        pairs = [(preds[i], photos[i].gt) for i in idx]
+        ods = best_f1(pairs, np.linspace(0.0, 0.95, 20), two)
+        fixed = best_f1(pairs, np.array([threshold]), two)
+        row = {"ods": ods, "fixed": fixed}
+        if ds == "ttpla":
+            found = labelled = curves = off = 0
+            worst = 0
+            for i in idx:
+                kept = [w for w in preds[i].wires if w.confidence >= threshold]
+                shown = dataclasses.replace(preds[i], wires=kept)
+                found_i, off_i = ttpla_counts(photos[i], shown)
+                found += found_i
+                labelled += len(photos[i].cables)
+                curves += len(kept)
+                off += off_i
+                worst = max(worst, off_i)
+            row.update(found=found, labelled=labelled, curves=curves, off=off, worst_off=worst)
+        out[ds] = row
     return out
 
 
-def simulated(photos: int = 3) -> dict[str, dict[str, tuple[int, int, int, float]]]:
-    """On rendered photos: (true wires, found within 2 px, false, median error px)."""
-    import dataclasses
+def ttpla_counts(photo: Photo, wires: Wires2D) -> tuple[int, int]:
+    """(cables found, curves off every cable) in one TTPLA photo."""
+    tol = photo.tolerance_px
+    pred = edges_map(wires, 0.0, two_edges=False)
+    if pred.any():
+        dpred = cv2.distanceTransform((~pred).astype(np.uint8), cv2.DIST_L2, 5)
+        found = sum(int((dpred[c] <= tol).mean() >= CABLE_FOUND_FRAC) for c in photo.cables)
+    else:
+        found = 0
+    dist = photo.truth_distance()
+    off = sum(int(on_truth_frac(photo, dist, w.points_px, 0.0) < ON_WIRE_FRAC)
+              for w in wires.wires)
+    return found, off
 
-    from scipy.spatial import cKDTree
 
-    from sim.render import Renderer
-    from sim.scene import load_scene
-    from sim.trajectory import Trajectory
-    from sim.world import build_world
-    from sim.world_flight import camera_model
+def reliability(items: list[dict], preds: list[Wires2D], bins: int = 10) -> list[tuple]:
+    p = np.array([w.confidence for wires in preds for w in wires.wires])
+    y = np.array([w.extra["on_truth"] >= ON_WIRE_FRAC for it in items
+                  for w in it["wires"].wires], float)
+    rows = []
+    edges = np.linspace(0, 1, bins + 1)
+    for a, b in zip(edges[:-1], edges[1:]):
+        m = (p >= a) & ((p < b) if b < 1 else (p <= b))
+        if m.any():
+            rows.append((a, b, int(m.sum()), float(p[m].mean()), float(y[m].mean())))
+    brier = float(np.mean((p - y) ** 2)) if len(p) else float("nan")
+    return rows + [("brier", brier)]
 
-    out: dict[str, dict[str, tuple[int, int, int, float]]] = {}
-    for name, width in (("drone-3wire", None), ("handheld-6wire", 3000), ("corridor", None)):
-        scene = load_scene(name)
-        if width is not None:
-            f = width / scene.camera.width
-            scene = dataclasses.replace(scene, camera=dataclasses.replace(
-                scene.camera, width=width, height=int(scene.camera.height * f),
-                focal_px=scene.camera.focal_px * f))
-        world = build_world(scene)
-        camera = camera_model(scene)
-        renderer = Renderer(world, camera)
-        traj = Trajectory(world, scene.seed)
-        times = traj.photo_times_s[:: max(1, len(traj.photo_times_s) // photos)][:photos]
-        rows = {m: [0, 0, 0, []] for m in METHODS}
-        for t in times:
-            pose = traj.camera_pose(t)
-            img = renderer.render(pose)
-            truth = []
-            for wire in world.wires:
-                uv, front = camera.project(pose, wire.points_enu_m)
-                ok = front & camera.in_image(np.nan_to_num(uv, nan=-1e9))
-                if ok.sum() > 20:
-                    dense = [np.linspace(a, b, int(np.ceil(np.linalg.norm(b - a) / 0.25)) + 1)
-                             for a, b in zip(uv[ok][:-1], uv[ok][1:])]
-                    truth.append(cKDTree(np.vstack(dense)))
-            for m in METHODS:
-                found = segment(img, SegmentConfig(method=m)).wires
-                med = [[float(np.median(tr.query(w.points_px)[0])) for tr in truth]
-                       for w in found]
-                hit = {int(np.argmin(d)) for d in med if d and min(d) < 2.0}
-                rows[m][0] += len(truth)
-                rows[m][1] += len(hit)
-                rows[m][2] += sum(1 for d in med if not d or min(d) >= 2.0)
-                rows[m][3] += [min(d) for d in med if d and min(d) < 2.0]
-        out[name] = {m: (r[0], r[1], r[2], float(np.median(r[3])) if r[3] else float("nan"))
-                     for m, r in rows.items()}
-    return out
+
+def print_table(title: str, scores: dict[str, dict]) -> None:
+    print(f"\n{title}")
+    print(f"{'data':9s} {'ODS P':>6s} {'R':>6s} {'F':>6s} {'thr':>5s} | {'@0.5 P':>6s} "
+          f"{'R':>6s} {'F':>6s} | TTPLA cables found/labelled, curves (off any cable; worst photo)")
+    for ds, r in scores.items():
+        o, f = r["ods"], r["fixed"]
+        line = (f"{ds:9s} {o.precision:6.3f} {o.recall:6.3f} {o.f1:6.3f} {o.threshold:5.2f} | "
+                f"{f.precision:6.3f} {f.recall:6.3f} {f.f1:6.3f} |")
+        if "found" in r:
+            line += (f" {r['found']}/{r['labelled']}, {r['curves']} curves ({r['off']} off; "
+                     f"worst {r['worst_off']})")
+        print(line)
 
 
 def speed() -> dict[str, dict[str, float]]:
-    src = cv2.imread(str(DATA / "ttpla-samples/04_2220.jpg"))
+    src = cv2.imread(str(Path(load(("ttpla",))[0].path)))
     out: dict[str, dict[str, float]] = {}
     for w, h in ((540, 360), (3840, 2160), (6000, 4000)):
-        img = cv2.resize(src, (w, h))
-        key = f"{w}x{h}"
-        out[key] = {}
+        img = cv2.resize(src, (w, h), interpolation=cv2.INTER_CUBIC)
+        out[f"{w}x{h}"] = {}
         for m in METHODS:
             t = time.perf_counter()
             segment(img, SegmentConfig(method=m))
-            out[key][m] = time.perf_counter() - t
+            out[f"{w}x{h}"][m] = time.perf_counter() - t
     return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--pldm", type=int, default=50, help="how many PLDM photos")
+    ap.add_argument("--folds", type=int, default=5)
     ap.add_argument("--no-speed", action="store_true")
+    ap.add_argument("--no-paper", action="store_true", help="skip the paper method's scores")
+    ap.add_argument("--train", action="store_true",
+                    help="fit the shipped classifier on all three sets, write "
+                    "process/seg_confidence.json")
     args = ap.parse_args()
-    scores = pldm(args.pldm)
-    print(f"PLDM ({args.pldm} photos), ODS, two edges per wire, tolerance 0.0075 x diagonal")
-    print(f"{'method':10s} {'precision':>9s} {'recall':>7s} {'F1':>6s} {'threshold':>9s}")
-    for m, s in scores.items():
-        print(f"{m:10s} {s.precision:9.3f} {s.recall:7.3f} {s.f1:6.3f} {s.threshold:9.2f}")
-    print("\nTTPLA samples (8 photos, 3840x2160), centre lines vs cable polygons")
-    for m, (p, r) in ttpla().items():
-        print(f"{m:10s} precision {p:.3f} recall {r:.3f}")
-    print("\nsimulator photos (3 per scene), against the projected true wires")
-    print(f"{'scene':16s} {'method':8s} {'true':>5s} {'found':>6s} {'false':>6s} {'median px':>10s}")
-    for scene, rows in simulated().items():
-        for m, (true, found, false, med) in rows.items():
-            print(f"{scene:16s} {m:8s} {true:5d} {found:6d} {false:6d} {med:10.2f}")
+    photos = load()
+    items = candidates(photos)
+    print(PROVENANCE)
+    heuristic = [dataclasses.replace(it["wires"], wires=[
+        dataclasses.replace(w, confidence=w.extra["heuristic"]) for w in it["wires"].wires
+        if w.length_px >= RidgeConfig().fallback_min_length_frac * np.hypot(
+            it["wires"].width, it["wires"].height)]) for it in items]
+    print_table("default, classical fallback (heuristic score, classifier off; report at the "
+                "old 0.11)", report(photos, heuristic, 0.11))
+    groups = folds_of(items, args.folds)
+    preds = held_back(items, groups)
+    print_table(f"default, held-back folds ({args.folds}-fold, each data set dealt round the "
+                "folds)", report(photos, preds, REPORT_THRESHOLD))
+    print("\nreliability on the held-back folds (confidence bin: curves, mean confidence, "
+          "fraction that are wires)")
+    for r in reliability(items, preds):
+        if r[0] == "brier":
+            print(f"  Brier score {r[1]:.3f}")
+        else:
+            print(f"  {r[0]:.1f}-{r[1]:.1f}: {r[2]:5d}  {r[3]:.2f}  {r[4]:.2f}")
+    ds_groups = np.array([["pldm", "mendeley", "ttpla"].index(it["photo"].dataset)
+                          for it in items])
+    print_table("default, each data set left out of training altogether",
+                report(photos, held_back(items, ds_groups), REPORT_THRESHOLD))
+    if not args.no_paper:
+        paper = [segment(p.image(), SegmentConfig(method="paper")) for p in photos]
+        print_table("paper (nothing fitted; confidence = track length / width)",
+                    report(photos, paper, 0.0))
+    secs = {ds: np.mean([it["seconds"] for it in items if it["photo"].dataset == ds])
+            for ds in ("pldm", "mendeley", "ttpla")}
+    print("\ncandidate detection, mean seconds per photo: " +
+          ", ".join(f"{k} {v:.2f}" for k, v in secs.items()))
     if not args.no_speed:
-        print("\nseconds per photo")
+        print("\nseconds per photo (one TTPLA photo resized; 2 cores shared)")
         for size, row in speed().items():
             print(f"{size:10s} " + "  ".join(f"{m} {row[m]:6.2f}" for m in METHODS))
+    if args.train:
+        rows, y = _rows(items)
+        l2 = choose_l2(items)
+        meta = {"trained_on": "PLD-UAV PLDM test (50), mendeley-pl (80; CC BY 4.0), TTPLA "
+                "samples (8; Apache-2.0): every candidate curve, label = half its points "
+                "within 0.0075 x diagonal of the truth",
+                "by": "bench/segmentation.py --train", "l2": l2, "curves": len(y),
+                "wires": int(y.sum())}
+        model = fit(rows, y, l2, meta=meta)
+        MODEL_PATH.write_text(json.dumps(model.to_json(), indent=1) + "\n")
+        print(f"\nwrote {MODEL_PATH} ({len(y)} curves, {int(y.sum())} wires, L2 {l2})")
 
 
 if __name__ == "__main__":

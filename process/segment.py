@@ -41,6 +41,6 @@ def segment(image: np.ndarray, cfg: SegmentConfig = SegmentConfig()) -> Wires2D:
     if cfg.method == "paper":
         return segment_paper(gray, cfg.paper)
     if cfg.method == "default":
-        return segment_ridge(gray, cfg.ridge)
+        return segment_ridge(gray, cfg.ridge, image if image.ndim == 3 else None)
     raise SegmentationError(f"unknown segmentation method {cfg.method!r}; use one of "
                             f"{', '.join(METHODS)}")

@@ -25,6 +25,9 @@ from scipy.sparse.csgraph import connected_components
 from .wires2d import Wire2D, Wires2D, normals_of
 
 
+CANDIDATES_PER_WIRE = 2  # the classifier sees up to twice as many curves as are reported
+
+
 @dataclass(frozen=True)
 class RidgeConfig:
     sigmas_px: tuple[float, ...] = (1.0, 1.6, 2.6)
@@ -36,11 +39,20 @@ class RidgeConfig:
     group_angle_deg: float = 8.0
     group_distance_px: float = 3.0  # a segment joins a curve within this distance (at 1000 px)
     max_gap_frac: float = 0.15  # of the photo's diagonal
-    min_length_frac: float = 0.25  # a wire spans at least this much of the diagonal
+    # a candidate spans at least this much of the diagonal: 0.15 found 42 of TTPLA's 53
+    # development-fold cables against 34 at 0.25 (the classifier rejects what it adds)
+    min_length_frac: float = 0.15
     min_coverage: float = 0.35  # detected length over extent
     max_residual_px: float = 1.5
     max_wires: int = 40
-    min_confidence: float = 0.11  # weaker curves are not reported at all
+    # reported curves: calibrated probability of a wire (the classifier's) at least this;
+    # with no classifier file, the heuristic score at least this
+    min_confidence: float = 0.5
+    candidate_min_score: float = 0.01  # heuristic score a curve needs to be classified
+    # the classical fallback (no classifier): the heuristic score and length it reports at
+    fallback_min_score: float = 0.11
+    fallback_min_length_frac: float = 0.25
+    classify: bool = True  # False: the heuristic score only (the classical fallback)
     single_polarity: bool = False  # True: wires of a photo share one polarity, drop the other
     detect_max_px: int = 1600  # larger photos: detect on a reduced copy, refine at full size
     refine_radius_px: float = 4.0  # full-size search either side of the reduced-size curve
@@ -301,6 +313,7 @@ def _to_wire(curve: dict, diag: float, thr: float, cfg: RidgeConfig, shape: tupl
     coverage = len(bins) / max(1.0, extent)
     if coverage < cfg.min_coverage or rms > cfg.max_residual_px:
         return None
+    extra = {"coverage": float(min(coverage, 1.0)), "rms_px": rms}
     # ordered polyline: detected points averaged per 1 px bin, gaps filled by the fit
     xb = np.round(x).astype(int)
     lo, hi = xb.min(), xb.max()
@@ -319,7 +332,7 @@ def _to_wire(curve: dict, diag: float, thr: float, cfg: RidgeConfig, shape: tupl
     conf = float(np.clip(coverage, 0, 1) * min(1.0, extent / (0.5 * diag)) *
                  (1 - np.exp(-contrast / 2)) * np.exp(-rms / 2))
     width = float(max(1.0, 2 * np.sqrt(3) * np.median(curve["sigma"]) * 0.6))
-    return Wire2D(0, pts, normals_of(pts), conf, width, int(curve["polarity"]))
+    return Wire2D(0, pts, normals_of(pts), conf, width, int(curve["polarity"]), extra)
 
 
 def _two_sided(gray: np.ndarray, wire: Wire2D) -> float:
@@ -373,30 +386,66 @@ def _suppress_duplicates(wires: list[Wire2D], single_polarity: bool) -> list[Wir
     return sorted(kept, key=lambda wi: -wi.confidence)
 
 
-def segment_ridge(gray: np.ndarray, cfg: RidgeConfig = RidgeConfig()) -> Wires2D:
-    """Wires of one grey photo. Photos larger than ``cfg.detect_max_px`` are searched on an
-    area-reduced copy (which keeps a thin line's signal to noise) and each wire is then
-    re-centred on the full-size photo."""
+def segment_ridge(gray: np.ndarray, cfg: RidgeConfig = RidgeConfig(),
+                  color: np.ndarray | None = None) -> Wires2D:
+    """Wires of one grey photo (``color``: the same photo in BGR, for the paint test).
+
+    Photos larger than ``cfg.detect_max_px`` are searched on an area-reduced copy (which
+    keeps a thin line's signal to noise) and each curve is then re-centred on the
+    full-size photo. Each candidate curve is then measured (``seg_features``) and the
+    classifier (``seg_confidence``) turns the measurements into the probability that
+    it is a wire: its ``confidence``."""
     h, w = gray.shape
     scale = min(1.0, cfg.detect_max_px / max(h, w))
     if scale >= 1.0:
-        return _detect(gray, cfg)
-    small = cv2.resize(gray, (max(8, round(w * scale)), max(8, round(h * scale))),
-                       interpolation=cv2.INTER_AREA)
-    found = _detect(small, cfg)
-    sx, sy = w / small.shape[1], h / small.shape[0]
-    wires = []
-    for wi in found.wires:
-        pts = (wi.points_px + 0.5) * [sx, sy] - 0.5
-        pts, width = _refine(gray, _resample(pts, 2.0), wi.polarity, cfg.refine_radius_px * 0.5
-                             * (sx + sy) / 2 + 1.0)
-        if len(pts) < 2:
-            continue
-        wires.append(Wire2D(wi.id, pts, normals_of(pts), wi.confidence,
-                            width if width > 0 else wi.width_px * sx, wi.polarity))
+        wires = _detect(gray, cfg).wires
+    else:
+        small = cv2.resize(gray, (max(8, round(w * scale)), max(8, round(h * scale))),
+                           interpolation=cv2.INTER_AREA)
+        found = _detect(small, cfg)
+        sx, sy = w / small.shape[1], h / small.shape[0]
+        wires = []
+        for wi in found.wires:
+            pts = (wi.points_px + 0.5) * [sx, sy] - 0.5
+            pts, width = _refine(gray, _resample(pts, 2.0), wi.polarity,
+                                 cfg.refine_radius_px * 0.5 * (sx + sy) / 2 + 1.0)
+            if len(pts) < 2:
+                continue
+            extra = {**wi.extra, "rms_px": wi.extra.get("rms_px", 0.0) * sx}
+            wires.append(Wire2D(wi.id, pts, normals_of(pts), wi.confidence,
+                                width if width > 0 else wi.width_px * sx, wi.polarity, extra))
+    wires = _classify(gray, color, wires, cfg)
+    wires.sort(key=lambda wi: float(np.median(wi.points_px[:, 1])))
+    for i, wi in enumerate(wires):
+        wi.id = i
     out = Wires2D(w, h, wires, len(wires), None, "default")
     out.strength = out.strength_map()
     return out
+
+
+def _classify(gray: np.ndarray, color: np.ndarray | None, wires: list[Wire2D],
+              cfg: RidgeConfig) -> list[Wire2D]:
+    """Measure each candidate, set its confidence to the classifier's probability, keep
+    those at ``cfg.min_confidence`` or more."""
+    from .seg_confidence import load
+    from .seg_features import curve_features
+
+    model = load() if cfg.classify else None
+    for wi in wires:
+        wi.extra["heuristic"] = wi.confidence
+        wi.extra["features"] = curve_features(gray, color, wi, wires, wi.extra)
+    if model is not None and wires:
+        prob = model.probability([wi.extra["features"] for wi in wires])
+        for wi, p in zip(wires, prob):
+            wi.confidence = float(p)
+        kept = [wi for wi in wires if wi.confidence >= cfg.min_confidence]
+    else:  # the classical fallback: the heuristic score, reported as before the classifier
+        floor = min(cfg.min_confidence, cfg.fallback_min_score)
+        min_len = cfg.fallback_min_length_frac * float(np.hypot(*gray.shape)) \
+            if cfg.min_confidence > 0 else 0.0
+        kept = [wi for wi in wires if wi.confidence >= floor and wi.length_px >= min_len]
+    return _suppress_duplicates(sorted(kept, key=lambda wi: -wi.confidence),
+                                cfg.single_polarity)[: cfg.max_wires]
 
 
 def _resample(pts: np.ndarray, step: float) -> np.ndarray:
@@ -464,9 +513,9 @@ def _detect(gray: np.ndarray, cfg: RidgeConfig) -> Wires2D:
     wires = [wi for c in curves if (wi := _to_wire(c, diag, high, cfg, (h, w))) is not None]
     for wi in wires:
         wi.confidence *= _two_sided(gray, wi)
-    wires = [wi for wi in wires if wi.confidence >= cfg.min_confidence]
+    wires = [wi for wi in wires if wi.confidence >= cfg.candidate_min_score]
     wires = _suppress_duplicates(sorted(wires, key=lambda wi: -wi.confidence),
-                                 cfg.single_polarity)[: cfg.max_wires]
+                                 cfg.single_polarity)[: CANDIDATES_PER_WIRE * cfg.max_wires]
     # order top to bottom (perpendicular to their mean direction) for stable ids
     wires.sort(key=lambda wi: float(np.median(wi.points_px[:, 1])))
     for i, wi in enumerate(wires):

@@ -17,6 +17,8 @@ class Wire2D:
     confidence: float  # 0..1
     width_px: float  # apparent width
     polarity: int = -1  # -1 darker than its background, +1 brighter
+    # what the detector measured on the curve (coverage, residual, features); not written
+    extra: dict = field(default_factory=dict, repr=False)
 
     @property
     def length_px(self) -> float:

@@ -1,0 +1,122 @@
+"""The real photo sets the segmentation is measured on, with their ground truth.
+
+Read from ``../shared/data`` (see its README for sources and licences):
+
+- ``pldm``: PLD-UAV PLDM test, 50 photos 540x360, hand-drawn wire *edges* (BSDS .mat);
+  scored with each curve drawn as its two edges.
+- ``mendeley``: Yetgin & Gerek, 80 photos 512x512 (CC BY 4.0), wire masks; scored on
+  centre lines against the thinned mask. Photos 00361-00400 hold no wire: their 40 masks
+  are one identical 5-pixel mark at the left border (x 0-2, y 402-404), read here as
+  *empty* (a mask with fewer than ``MIN_MASK_PX`` pixels). Eight masks also trace the
+  photo's frame; truth within ``FRAME_PX`` of the border is dropped. Masks draw each
+  wire with a faint outline 2-3 px off it: closed (7x7) before thinning.
+- ``ttpla``: 8 TTPLA photos 3840x2160 (Apache-2.0), ``cable`` polygons; scored per cable
+  (found or not) and per curve (on a cable or off every cable).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from process.seg_eval import TOLERANCE_FRAC, load_pldm_gt, thin
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+FRAME_PX = 3  # mendeley truth this close to the border is the frame traced by the mask
+MIN_MASK_PX = 20  # the no-wire photos' masks carry a 5 px mark; a real wire has > 200 px
+CABLE_FOUND_FRAC = 0.5  # a cable is found when half its centre line lies near a curve
+ON_WIRE_FRAC = 0.5  # a curve is on a wire when half its points lie near the truth
+
+
+@dataclass
+class Photo:
+    dataset: str
+    name: str
+    path: Path
+    gt: np.ndarray  # boolean, thin (1 px) ground-truth lines (PLDM: edges)
+    two_edges: bool  # score curves as their two edges (PLDM) or centre lines
+    cables: list[np.ndarray] = field(default_factory=list)  # TTPLA: thin mask per cable
+    cable_mask: np.ndarray | None = None  # TTPLA: the union of the cable polygons
+
+    def image(self) -> np.ndarray:
+        return cv2.imread(str(self.path), cv2.IMREAD_COLOR)
+
+    @property
+    def tolerance_px(self) -> float:
+        return TOLERANCE_FRAC * float(np.hypot(*self.gt.shape))
+
+    def truth_distance(self) -> np.ndarray:
+        """Distance (px) from every pixel to the nearest ground-truth pixel (or cable)."""
+        target = self.cable_mask if self.cable_mask is not None else self.gt
+        if not target.any():
+            return np.full(target.shape, np.inf, np.float32)
+        return cv2.distanceTransform((~target).astype(np.uint8), cv2.DIST_L2, 5)
+
+
+def pldm() -> list[Photo]:
+    root = DATA / "pld-uav-pldm/PLDM"
+    return [Photo("pldm", p.stem, p, load_pldm_gt(str(root / "test_gt" / f"{p.stem}.mat")), True)
+            for p in sorted((root / "test").glob("*.jpg"), key=lambda p: int(p.stem))]
+
+
+def mendeley() -> list[Photo]:
+    root = DATA / "mendeley-pl"
+    out = []
+    for p in sorted((root / "images").glob("*.jpg")):
+        mask = cv2.imread(str(root / "masks" / f"{p.stem}.png"), cv2.IMREAD_UNCHANGED) > 0
+        if mask.sum() < MIN_MASK_PX:
+            mask[:] = False
+        # 8 masks also trace the photo's frame (00165: 2031 of its 2643 thinned pixels):
+        # 16 % of all truth pixels; no wire runs along the border, so that band is dropped
+        mask[:FRAME_PX] = mask[-FRAME_PX:] = False
+        mask[:, :FRAME_PX] = mask[:, -FRAME_PX:] = False
+        # a mask draws a wire filled, plus a 1 px line 2-3 px either side of it (00170, row
+        # 100: x 199-203 and 206): closed first, so that each wire thins to one centre line
+        mask = cv2.morphologyEx(mask.astype(np.uint8), cv2.MORPH_CLOSE,
+                                cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (7, 7))) > 0
+        out.append(Photo("mendeley", p.stem, p, thin(mask), False))
+    return out
+
+
+def ttpla() -> list[Photo]:
+    out = []
+    for p in sorted((DATA / "ttpla-samples").glob("*.jpg")):
+        ann = json.loads(p.with_suffix(".json").read_text())
+        h, w = int(ann["imageHeight"]), int(ann["imageWidth"])
+        union = np.zeros((h, w), np.uint8)
+        cables = []
+        for shape in ann["shapes"]:
+            if shape["label"].lower() != "cable":  # one file spells it "Cable"
+                continue
+            m = np.zeros((h, w), np.uint8)
+            cv2.fillPoly(m, [np.round(np.array(shape["points"])).astype(np.int32)], 1)
+            union |= m
+            cables.append(_thin_fast(m))
+        gt = np.zeros((h, w), bool)
+        for c in cables:
+            gt |= c
+        out.append(Photo("ttpla", p.stem, p, gt, False, cables, union > 0))
+    return out
+
+
+def _thin_fast(mask: np.ndarray) -> np.ndarray:
+    """Centre line of a filled polygon (OpenCV's thinning when present, else Zhang-Suen)."""
+    ximgproc = getattr(cv2, "ximgproc", None)
+    if ximgproc is not None:
+        return ximgproc.thinning(mask * 255) > 0
+    ys, xs = np.nonzero(mask)
+    y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+    out = np.zeros(mask.shape, bool)
+    out[y0:y1, x0:x1] = thin(mask[y0:y1, x0:x1] > 0)
+    return out
+
+
+DATASETS = {"pldm": pldm, "mendeley": mendeley, "ttpla": ttpla}
+
+
+def load(names: tuple[str, ...] = tuple(DATASETS)) -> list[Photo]:
+    return [p for n in names for p in DATASETS[n]()]
