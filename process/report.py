@@ -423,8 +423,10 @@ def _wires_html(data: dict) -> str:
     if bad:
         out += ("<h3>Implausible wires (kept apart: not in the wires above, the GeoJSON or "
                 f"the KML's wire folder)</h3><table>{head}<th>why</th></tr>{bad}</table>")
-    out += ("<p>Sag uncertainty: from the catenary fit's covariance (its Jacobian, the "
-            "residual spread of the wire's points). Above ground: over the 10th percentile of "
+    out += ("<p>± : one sigma from the catenary fit's covariance (its Jacobian, the "
+            "residual spread of the wire's points): the fit's own statistical uncertainty; "
+            "a systematic error of the cameras or their geo-reference is not in it. Above "
+            "ground: over the 10th percentile of "
             "the SfM points within 15 m. Clearance: over the highest surface point within 2 m "
             "horizontally. The spans are not checked against the supports: towers are not "
             "detected.</p>")
