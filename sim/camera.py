@@ -37,7 +37,8 @@ class SimCamera:
 
     def __init__(self, trajectory: Trajectory, camera: CameraModel, spec: CameraSpec,
                  clock: Clock, flight_start_ns: int, *, latency_s: float = 0.05,
-                 stamp_jitter_s: float = 0.0, exposure_s: float = 0.001,
+                 stamp_jitter_s: float = 0.0, stamp_offset_s: float = 0.0,
+                 exposure_s: float = 0.001,
                  renderer: Renderer | None = None, seed: int = 0) -> None:
         self.trajectory = trajectory
         self.model = camera
@@ -46,6 +47,7 @@ class SimCamera:
         self.flight_start_ns = flight_start_ns
         self.latency_s = latency_s
         self.stamp_jitter_s = stamp_jitter_s
+        self.stamp_offset_s = stamp_offset_s  # a camera clock that runs off
         self.exposure_s = exposure_s
         self._renderer = renderer
         self._rng = np.random.default_rng(seed)
@@ -77,6 +79,7 @@ class SimCamera:
         pose = self.trajectory.camera_pose(t)
         img = expose(self._renderer.render(pose), self.spec, self._rng)  # type: ignore[union-attr]
         jitter = int(self._rng.normal(0, self.stamp_jitter_s) * 1e9) if self.stamp_jitter_s else 0
+        jitter += int(self.stamp_offset_s * 1e9)
         self.exposures.append(Exposure(mid, mid + jitter, t, pose))
         return Frame(encode_jpeg(img, self.spec.jpeg_quality), "jpeg", start + jitter,
                      self.exposure_s, self.model.width, self.model.height)

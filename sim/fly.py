@@ -55,7 +55,8 @@ def fly(scene: Scene, out_dir: Path, *, speed: float = 1.0, faults: Faults | Non
                            unix_offset_s=unix_offset_s, faults=faults, seed=scene.seed)
     link = VehicleLink(f"udpin:127.0.0.1:{port}", clock=clock)
     cam = SimCamera(traj, camera, scene.camera, clock, start, latency_s=latency_s,
-                    renderer=renderer, seed=scene.seed)
+                    renderer=renderer, seed=scene.seed,
+                    stamp_offset_s=scene.priors.clock_offset_s)
     s = scene.survey
     period = s.photo_interval_s or s.photo_spacing_m / s.speed_m_s
     mount = camera_mount(traj)

@@ -122,8 +122,9 @@ FAMILY: dict[str, Uniform | Integers | Choice] = {
     "megapixels": Uniform(12, 45, "photo size (MP), before --max-megapixels"),
     "aspect": Choice(("3:2", "4:3"), (1, 1), "photo aspect"),
     "hfov_deg": Uniform(50, 80, "horizontal field of view (deg)"),
-    "tilt_aim_share": Uniform(-0.35, 0.35, "the wires' place in the photo: share of the half "
-                              "vertical field of view off the centre; the tilt follows "
+    "tilt_aim_share": Uniform(-0.2, 0.6, "the wires' place in the photo: share of the half "
+                              "vertical field of view above the centre (mostly above: the "
+                              "ground below, as a pilot frames it for SfM); the tilt follows "
                               "(0-45 deg up or down)"),
     "k1": Uniform(-0.12, 0.05, "radial distortion k1 (k2 = -0.2 k1)"),
     "wobble_deg": Uniform(0.5, 3.0, "attitude wobble of the vehicle (deg)"),
@@ -165,6 +166,11 @@ def describe_family() -> str:
 
 def random_scene(seed: int) -> Scene:
     """The scene of the family drawn with ``seed`` (always the same for one seed)."""
+    return random_draw(seed)[0]
+
+
+def random_draw(seed: int) -> tuple[Scene, dict[str, object]]:
+    """The scene drawn with ``seed``, and the categories drawn (flight, priors, light ...)."""
     d = _Draw(seed)
     line, low_mid_z, top_z, half_width = _line(d)
     length = float(sum(line.span_lengths_m))
@@ -185,7 +191,7 @@ def random_scene(seed: int) -> Scene:
                   f"{_count(line)} wires x {len(line.span_lengths_m)} span(s), "
                   f"{survey.kind} flight, {_kinds(d)}")
     check_scene(scene, scene.name)
-    return scene
+    return scene, dict(d.kinds)
 
 
 def _kinds(d: _Draw) -> str:
@@ -202,8 +208,10 @@ def _line(d: _Draw) -> tuple[LineSpec, float, float, float]:
     attachment height, and the half-width of the wire bundle across the line."""
     n_spans = int(d("spans"))
     spans = [d("span_m") for _ in range(n_spans)]
-    if sum(spans) > 900.0:
-        spans = [s * 900.0 / sum(spans) for s in spans]
+    if sum(spans) > 900.0:  # the longest ones shortened, none under 60 m
+        excess = sum(spans) - 900.0
+        over = [s - 60.0 for s in spans]
+        spans = [s - excess * o / sum(over) for s, o in zip(spans, over)]
     arrangement = d("arrangement")
     circuits = 2 if arrangement == "two_layer" else d("circuits")
     phases = int(d("phases"))

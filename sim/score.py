@@ -12,13 +12,15 @@ camera to the plane, relative).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from capture.rotations import quat_to_matrix, rotation_angle_deg
 from process.camera_model import CameraModel, Pose
+
+from .truth import in_view
 
 MATCH_M = 1.0  # a reconstructed wire further than this (median) from a true one is no match
 
@@ -34,6 +36,9 @@ class WireScore:
     sag_rec_m: float | None = None
     depth_err_rel: float | None = None
     median_rel_m: float | None = None  # after removing the geo-reference's own error
+    # every reconstructed point's distance to the true wire, before and after that
+    distances_m: np.ndarray | None = field(default=None, repr=False)
+    rel_distances_m: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def sag_err_m(self) -> float | None:
@@ -128,8 +133,7 @@ def score(rec: dict, truth: dict) -> Score:
         tp = np.asarray(tw["points_enu_m"])
         seen = np.zeros(len(tp), int)
         for pose in poses:
-            uv, front = model.project(pose, tp)
-            seen += front & model.in_image(np.nan_to_num(uv, nan=-1e9))
+            seen += in_view(model, pose, tp)
         visible = tp[seen >= 2]
         if len(visible) < 2:
             continue
@@ -146,8 +150,10 @@ def score(rec: dict, truth: dict) -> Score:
         d = true_line.distance(rec_pts[best])
         comp = float(np.mean(trees[best].query(visible)[0] < 0.5))
         ws = WireScore(tw["id"], best, float(np.median(d)), float(np.percentile(d, 95)), comp)
+        ws.distances_m = d
         if to_true is not None:
-            ws.median_rel_m = float(np.median(true_line.distance(to_true(rec_pts[best]))))
+            ws.rel_distances_m = true_line.distance(to_true(rec_pts[best]))
+            ws.median_rel_m = float(np.median(ws.rel_distances_m))
         rc = rec["wires"][best]["catenary"]
         if rc:
             p1, p2 = np.asarray(rc["span_start_enu_m"]), np.asarray(rc["span_end_enu_m"])

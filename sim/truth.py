@@ -30,12 +30,39 @@ class PhotoTruth:
     visible_wire_ids: list[int] = field(default_factory=list)
 
 
+def in_view(camera: CameraModel, pose, points_enu_m: np.ndarray) -> np.ndarray:
+    """Which points the photo shows: in front, inside the frame, and inside the field of
+    view. The last matters: a distortion polynomial folds points far outside the field of
+    view back into the frame (k1 = 0.003, k2 = -0.0006 put points 80 deg off the axis
+    inside a 60 deg photo), and they are no more seen than any other point behind the
+    photo's edge."""
+    uv, front = camera.project(pose, points_enu_m)
+    inside = front & camera.in_image(np.nan_to_num(uv, nan=-1e9))
+    lim = _fov_box(camera)
+    cam = pose.to_camera(np.asarray(points_enu_m, float))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x, y = cam[:, 0] / cam[:, 2], cam[:, 1] / cam[:, 2]
+    return inside & (np.abs(x) <= lim[0]) & (np.abs(y) <= lim[1])
+
+
+def _fov_box(camera: CameraModel) -> tuple[float, float]:
+    """Half-extent of the photo in undistorted normalised coordinates (its border
+    undistorted, 2% margin)."""
+    w, h = camera.width, camera.height
+    t = np.linspace(0, 1, 64)
+    border = np.concatenate([np.column_stack([t * w, np.zeros_like(t)]),
+                             np.column_stack([t * w, np.full_like(t, h)]),
+                             np.column_stack([np.zeros_like(t), t * h]),
+                             np.column_stack([np.full_like(t, w), t * h])])
+    xy = np.abs(camera.undistort_pixels(border))
+    return float(xy[:, 0].max() * 1.02), float(xy[:, 1].max() * 1.02)
+
+
 def visible_wires(world: World, camera: CameraModel, pose) -> list[int]:
     """Ids of wires of which at least 20 sampled points land inside the photo."""
     ids = []
     for wire in world.wires:
-        uv, front = camera.project(pose, wire.points_enu_m)
-        inside = front & camera.in_image(np.nan_to_num(uv, nan=-1e9))
+        inside = in_view(camera, pose, wire.points_enu_m)
         if inside.sum() >= 20:
             ids.append(wire.id)
     return ids
