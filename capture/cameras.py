@@ -160,7 +160,7 @@ class PatternCamera:
         start = self.clock.now_ns()
         img = self._rng.integers(0, 255, (self.height // 8, self.width // 8, 3), dtype=np.uint8)
         img = cv2.resize(img, (self.width, self.height), interpolation=cv2.INTER_NEAREST)
-        ok, buf = cv2.imencode(".jpg", img)
+        _ok, buf = cv2.imencode(".jpg", img)
         return Frame(buf.tobytes(), "jpeg", start, self.exposure_s, self.width, self.height)
 
     def close(self) -> None:

@@ -6,8 +6,8 @@ import argparse
 import math
 import signal
 import sys
-import threading
 import tempfile
+import threading
 import tomllib
 from pathlib import Path
 from typing import Any

@@ -24,6 +24,7 @@ import math
 import threading
 from collections import deque
 from dataclasses import dataclass
+from itertools import pairwise
 
 import numpy as np
 
@@ -98,6 +99,8 @@ class PositionEstimate:
     velocity_ned_m_s: np.ndarray
     sigma_h_m: float  # fix accuracy and motion terms together
     sigma_v_m: float
+    fix_sigma_h_m: float  # the fix's own accuracy alone
+    fix_sigma_v_m: float
     age_ms: float
     extrapolated_s: float  # 0 when between two fixes
     period_s: float | None
@@ -249,8 +252,19 @@ class TelemetryBuffers:
             v = (1 - f) * va[0] + f * vb[0]
             gap = (b.boot_ns - a.boot_ns) / 1e9
             age_s = min(boot_ns - a.boot_ns, b.boot_ns - boot_ns) / 1e9
-            motion = accel * gap**2 / 8  # the track bends off the chord by at most this
-            h = (motion, motion)
+            # The track bends off the chord: by accel * gap^2 / 8 under the accelerations
+            # seen, and as much as the reported velocities disagree with the chord: the
+            # cubic through both ends with their velocities leaves the chord by up to
+            # 4/27 * gap * (|va - chord| + |vb - chord|) (Hermite basis maxima at 1/3, 2/3).
+            d_enu = EnuFrame(a.lat_deg, a.lon_deg, a.alt_m).to_enu(b.lat_deg, b.lon_deg,
+                                                                   b.alt_m)
+            chord = np.array([d_enu[1], d_enu[0], -d_enu[2]]) / gap
+            da, db = va[0] - chord, vb[0] - chord
+            bend_h = 4 / 27 * gap * (float(np.hypot(da[0], da[1])) + float(np.hypot(db[0],
+                                                                                     db[1])))
+            bend_v = 4 / 27 * gap * (abs(float(da[2])) + abs(float(db[2])))
+            motion = accel * gap**2 / 8
+            h = (max(motion, bend_h), max(motion, bend_v))
             dt = 0.0
             offset = np.zeros(3)
         else:
@@ -264,8 +278,8 @@ class TelemetryBuffers:
         speed_h = float(np.hypot(v[0], v[1]))
         sigma_h = math.sqrt(sh**2 + (speed_h * sync_sigma_s) ** 2 + h[0] ** 2)
         sigma_v = math.sqrt(sv**2 + (abs(float(v[2])) * sync_sigma_s) ** 2 + h[1] ** 2)
-        return PositionEstimate(lat, lon, alt, offset, v, sigma_h, sigma_v, age_s * 1e3,
-                                max(dt, 0.0), period)
+        return PositionEstimate(lat, lon, alt, offset, v, sigma_h, sigma_v, sh, sv,
+                                age_s * 1e3, max(dt, 0.0), period)
 
 
 class _LazyVelocities:
@@ -320,7 +334,7 @@ def _linear_accel(ts: list[int], velocities: _LazyVelocities, boot_ns: int) -> f
     """The largest acceleration (m/s^2) the velocities show near ``boot_ns``, floored."""
     idx = [k for k in _near(ts, boot_ns) if k < len(ts)]
     best = MIN_ACCEL_M_S2
-    for k0, k1 in zip(idx, idx[1:]):
+    for k0, k1 in pairwise(idx):
         dt = (ts[k1] - ts[k0]) / 1e9
         if dt > 0:
             best = max(best, float(np.linalg.norm(velocities[k1][0] - velocities[k0][0])) / dt)
@@ -331,7 +345,7 @@ def _angular_motion(ts: list[int], qs: list[np.ndarray], boot_ns: int) -> tuple[
     """(largest angular rate, largest angular acceleration) near ``boot_ns``, rad/s(^2)."""
     idx = [k for k in _near(ts, boot_ns) if k < len(ts)]
     rates: list[tuple[int, float]] = []
-    for k0, k1 in zip(idx, idx[1:]):
+    for k0, k1 in pairwise(idx):
         dt = (ts[k1] - ts[k0]) / 1e9
         if dt > 0:
             angle = math.radians(rotation_angle_deg(quat_to_matrix(qs[k0]),
@@ -339,7 +353,7 @@ def _angular_motion(ts: list[int], qs: list[np.ndarray], boot_ns: int) -> tuple[
             rates.append(((ts[k0] + ts[k1]) // 2, angle / dt))
     rate = max((r for _, r in rates), default=0.0)
     accel = MIN_ANGULAR_ACCEL_RAD_S2
-    for (t0, r0), (t1, r1) in zip(rates, rates[1:]):
+    for (t0, r0), (t1, r1) in pairwise(rates):
         if t1 > t0:
             accel = max(accel, abs(r1 - r0) / ((t1 - t0) / 1e9))
     return rate, accel
@@ -397,6 +411,7 @@ def capture_record(seq: int, stamp_ns: int, boot_ns: int, buffers: TelemetryBuff
         fix_limit = stale_limit_s(pos.period_s)
         fix_stale = fix_limit is not None and pos.age_ms / 1e3 > fix_limit
         flags["position_extrapolated_s"] = round(pos.extrapolated_s, 4)
+        flags["fix_sigma_m"] = [round(pos.fix_sigma_h_m, 4), round(pos.fix_sigma_v_m, 4)]
         flags["velocity_enu_m_s"] = [round(float(x), 3) for x in R_ENU_NED @ pos.velocity_ned_m_s]
     flags["stale"] = bool(att_stale or fix_stale)
     return CaptureRecord(

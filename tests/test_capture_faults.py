@@ -13,6 +13,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Self
 
 import numpy as np
 import pytest
@@ -42,7 +43,7 @@ class GroundStation:
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
-    def __enter__(self) -> GroundStation:
+    def __enter__(self) -> Self:
         self._thread.start()
         return self
 
@@ -106,7 +107,7 @@ def assert_announced_on_disk(announced: list, path: Path) -> FlightLog:
 def test_kill_9_at_20_moments_keeps_every_announced_photo(tmp_path: Path) -> None:
     """Half the kills land right as the k-th photo is announced (the moment the old code
     lost it), half at delays that step through the trigger period's phases."""
-    scene, world, traj, frame = scene_trajectory()
+    _scene, _world, traj, frame = scene_trajectory()
     port = free_port()
     config = tmp_path / "c.toml"
     config.write_text("[camera]\nwidth = 640\nheight = 480\n[recording]\nmin_free_mb = 1\n")
@@ -142,14 +143,14 @@ def test_full_disk_stops_announces_and_fails(tmp_path: Path, tmpfs) -> None:
     """A 4 MB disk and no free-space threshold: the photo that would not fit is not taken
     on trust; capture stops, tells the ground station, finishes the file, exits non-zero."""
     disk = tmpfs("4m")
-    scene, world, traj, frame = scene_trajectory()
+    _scene, _world, traj, frame = scene_trajectory()
     port = free_port()
     config = tmp_path / "c.toml"
     config.write_text("[camera]\nwidth = 640\nheight = 480\n[recording]\nmin_free_mb = 0\n")
     with EmulatedAutopilot(traj, f"udpout:127.0.0.1:{port}", frame=frame, loop=True), \
             GroundStation(port) as gcs:
         child = capture_process(port, disk, config, "--duration", "60")
-        out, err = child.communicate(timeout=90)
+        _out, err = child.communicate(timeout=90)
         time.sleep(0.3)
     assert child.returncode not in (0, None), err
     assert "disk full" in err.strip().splitlines()[-1]
@@ -175,7 +176,7 @@ def test_disk_filled_by_another_process_kills_the_writer(tmp_path: Path, tmpfs) 
     """Something else fills the disk: the writer dies on its next flush. Capture stops
     triggering, says so, and exits non-zero; every photo it announced is in the file."""
     disk = tmpfs("16m")
-    scene, world, traj, frame = scene_trajectory()
+    _scene, _world, traj, frame = scene_trajectory()
     port = free_port()
     config = tmp_path / "c.toml"
     config.write_text("[camera]\nwidth = 320\nheight = 240\n[recording]\nmin_free_mb = 0\n")
@@ -191,7 +192,7 @@ def test_disk_filled_by_another_process_kills_the_writer(tmp_path: Path, tmpfs) 
                         f.flush()
                 except OSError:
                     pass
-            out, err = child.communicate(timeout=60)
+            _out, err = child.communicate(timeout=60)
         finally:
             if child.poll() is None:
                 child.kill()
@@ -227,7 +228,7 @@ class LossyRelay:
         self._threads = [threading.Thread(target=self._up, daemon=True),
                          threading.Thread(target=self._down, daemon=True)]
 
-    def __enter__(self) -> LossyRelay:
+    def __enter__(self) -> Self:
         for t in self._threads:
             t.start()
         return self
@@ -264,7 +265,7 @@ class LossyRelay:
 def run_session(out: Path, seconds: float, *, faults: Faults | None = None,
                 trigger: Trigger = Trigger("interval", 0.2), setup=None, relay_loss=None,
                 **ap_kw):
-    scene, world, traj, frame = scene_trajectory()
+    _scene, _world, traj, frame = scene_trajectory()
     port = free_port()
     clock = SystemClock()
     relay = LossyRelay(port, relay_loss) if relay_loss is not None else None
@@ -298,7 +299,7 @@ def test_outage_makes_priors_stale_and_the_trigger_does_not_burst(tmp_path: Path
     """A 4 s link outage: photos go on at the trigger's pace (no catch-up burst after it),
     their priors carry the fix forward with the velocity, their sigma grows with the age,
     and they are marked stale; before and after, priors are fresh."""
-    session, log, ap = run_session(tmp_path, 12.0, faults=Faults(link_drops=[(4.0, 4.0)]))
+    _session, log, _ap = run_session(tmp_path, 12.0, faults=Faults(link_drops=[(4.0, 4.0)]))
     caps = log.captures
     stamps = np.array([c.stamp_ns for c in caps]) / 1e9
     gaps = np.diff(stamps)
@@ -324,7 +325,7 @@ def test_outage_makes_priors_stale_and_the_trigger_does_not_burst(tmp_path: Path
 
 @pytest.mark.slow
 def test_clock_jumps_are_events(tmp_path: Path) -> None:
-    session, log, ap = run_session(tmp_path, 9.0,
+    _session, log, _ap = run_session(tmp_path, 9.0,
                                    faults=Faults(clock_jumps=[(3.0, 5.0), (6.0, -3.0)]))
     jumps = [e.data.message for e in log.events if e.data.message.startswith("clock jump")]
     assert len(jumps) == 2, jumps
@@ -339,7 +340,7 @@ def test_clock_jumps_are_events(tmp_path: Path) -> None:
 def test_sequence_gaps_are_counted_per_source(tmp_path: Path) -> None:
     """10% of the autopilot's messages lost on the way: the loss is counted for its
     (system, component), within 4 binomial sigmas of the true rate."""
-    session, log, ap = run_session(tmp_path, 7.0, relay_loss=0.10)
+    session, log, _ap = run_session(tmp_path, 7.0, relay_loss=0.10)
     st = session.link.status
     lost, got = st.source_lost[(1, 1)], st.source_received[(1, 1)]
     n = lost + got
@@ -372,7 +373,7 @@ def test_garbage_on_the_port_is_not_a_lost_link(tmp_path: Path) -> None:
         threading.Thread(target=run, daemon=True).start()
 
     try:
-        session, log, ap = run_session(tmp_path, 8.0, setup=spray)
+        session, log, _ap = run_session(tmp_path, 8.0, setup=spray)
     finally:
         stop.set()
     assert session.link.status.bad_data > 1000, "the garbage did arrive"
@@ -386,7 +387,7 @@ def test_interval_faster_than_the_camera_counts_missed_slots(tmp_path: Path) -> 
     """A 5 ms interval: the camera cannot keep it; every slot without a photo is counted
     and logged, and photos + missed slots account for the whole recording time."""
     seconds = 4.0
-    session, log, ap = run_session(tmp_path, seconds, trigger=Trigger("interval", 0.005))
+    session, log, _ap = run_session(tmp_path, seconds, trigger=Trigger("interval", 0.005))
     st = session.stats
     assert st.missed_slots > 0
     slots = len(log.photos) + st.missed_slots + st.dropped
