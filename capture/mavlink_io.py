@@ -13,10 +13,10 @@ import threading
 
 os.environ.setdefault("MAVLINK20", "1")
 
-from pymavlink import mavutil  # noqa: E402  (after MAVLINK20 is set)
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from .errors import WirescanError  # noqa: E402
+from .errors import WirescanError
 
 __all__ = ["LinkError", "MavlinkWorker", "connect", "encode", "fields", "mavlink", "mavutil"]
 
@@ -37,7 +37,9 @@ def connect(uri: str, *, source_system: int, source_component: int) -> mavutil.m
     """
     baud = 57600
     device = uri
-    if not uri.startswith(("udpin:", "udpout:", "udp:", "tcp:", "tcpin:")):
+    if uri.startswith(("udpin:", "udpout:", "udp:", "tcp:", "tcpin:")):
+        _check_address(uri)
+    else:
         if "," in uri:
             device, rate = uri.rsplit(",", 1)
             try:
@@ -55,6 +57,24 @@ def connect(uri: str, *, source_system: int, source_component: int) -> mavutil.m
         raise LinkError(f"{uri}: cannot open MAVLink connection: {exc.strerror or exc}") from None
     except Exception as exc:  # pymavlink raises bare Exceptions on malformed URIs
         raise LinkError(f"{uri}: cannot open MAVLink connection: {exc}") from None
+
+
+def _check_address(uri: str) -> None:
+    """HOST:PORT of a network URI: a port number and a host that resolves (pymavlink
+    itself takes an unknown host without a word and then sends nowhere)."""
+    import socket
+
+    _, _, address = uri.partition(":")
+    host, sep, port = address.rpartition(":")
+    if not sep or not host:
+        raise LinkError(f"{uri}: expected HOST:PORT after the scheme (URIs look like "
+                        f"{', '.join(URI_FORMS)})")
+    if not port.isdigit() or not 0 < int(port) < 65536:
+        raise LinkError(f"{uri}: port {port!r} is not a number from 1 to 65535")
+    try:
+        socket.getaddrinfo(host, int(port))
+    except (socket.gaierror, UnicodeError) as exc:
+        raise LinkError(f"{uri}: host {host!r} not found ({exc})") from None
 
 
 def fields(msg: object) -> dict:
