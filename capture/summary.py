@@ -170,6 +170,8 @@ def _priors(flight: FlightLog) -> dict[str, Any]:
         "fix_age_ms": _stats([c.fix_age_ms for c in caps if c.fix_age_ms is not None]),
         "with_gravity": sum(1 for c in caps if c.gravity_camera is not None),
         "with_geotag": sum(1 for c in caps if c.lat_deg is not None),
+        # capture marks a prior stale when its nearest sample is > 2.5 sample periods away
+        "stale": sum(1 for c in caps if c.extra.get("stale")),
     }
 
 

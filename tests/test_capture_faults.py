@@ -26,6 +26,7 @@ from capture.link import VehicleLink
 from capture.mavlink_io import connect
 from capture.mavlink_io import mavlink as M
 from capture.recorder import CaptureSession, Trigger
+from capture.summary import summarize
 from sim.autopilot import EmulatedAutopilot, Faults
 
 MOUNT = CameraMount((0.5, 0.5, 0.5, 0.5))
@@ -313,6 +314,7 @@ def test_outage_makes_priors_stale_and_the_trigger_does_not_burst(tmp_path: Path
     for c in fresh:
         assert c.fix_age_ms <= 250 and c.attitude_age_ms <= 50, c
     assert sum(c.fix_age_ms > 1000 for c in stale) >= 10
+    assert summarize(log, check_images=False)["priors"]["stale"] == len(stale)  # inspect's
     # sigma grows with the age: the stalest prior has the largest sigma
     ages = np.array([c.fix_age_ms for c in stale])
     sig = np.array([c.position_sigma_m[0] for c in stale])
