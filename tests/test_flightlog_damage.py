@@ -158,7 +158,7 @@ def test_200_bit_flips_on_a_cut_log(tmp_path: Path, whole) -> None:
 
 
 def test_a_damaged_photo_chunk_loses_that_photo_only_and_says_so(tmp_path: Path, whole) -> None:
-    path, photos, chunks = whole
+    path, _, chunks = whole
     a, b = chunks[3]
     data = flipped(path.read_bytes(), ((a + b) // 2) * 8)
     bad = tmp_path / "bad.mcap"
@@ -178,7 +178,7 @@ def test_a_damaged_photo_chunk_loses_that_photo_only_and_says_so(tmp_path: Path,
 
 def test_damaged_chunk_header_is_read_around(tmp_path: Path, whole) -> None:
     """A flip in a chunk's record type or length: the chunk is read by its own lengths."""
-    path, photos, chunks = whole
+    path, _, chunks = whole
     a, _ = chunks[2]
     for bit in (a * 8 + 7, (a + 1) * 8 + 3):  # opcode 0x06 -> 0x86; the length's low byte
         bad = tmp_path / f"hdr{bit}.mcap"
@@ -193,7 +193,7 @@ def test_without_summary_a_lost_channel_record_is_taken_from_its_metadata(tmp_pa
                                                                           whole) -> None:
     """The first photo's chunk holds /camera/image's Channel record; damaged in a cut file,
     the later photos are still read (their channel comes from wirescan.channel)."""
-    path, photos, chunks = whole
+    path, _, chunks = whole
     a, b = chunks[0]
     data = flipped(path.read_bytes()[: chunks[PHOTOS - 1][0]], ((a + b) // 2) * 8)
     bad = tmp_path / "nochannel.mcap"
@@ -248,3 +248,53 @@ def test_cut_and_damaged_are_told_apart(tmp_path: Path, whole) -> None:
     out = run_cli("inspect", "--json", str(cut))
     rec = json.loads(out.stdout)["recovery"]
     assert rec["kind"] == "cut" and rec["cut"] is True and rec["damaged"] is False
+
+
+def test_origin_without_checksum_is_checked_against_the_geotags(tmp_path: Path) -> None:
+    """A writer that writes no checksum: a digit flipped in its origin is still caught when
+    the capture records carry geotags (the photos land 4 degrees away from them)."""
+    from mcap.writer import Writer
+
+    from capture.geo import EnuFrame
+
+    true = EnuFrame(43.7201, 10.4011, 12.0)
+
+    def write(path: Path, lat: str) -> None:
+        with open(path, "wb") as f:
+            w = Writer(f)
+            w.start(profile="", library="other")
+            w.add_metadata("flight", {"format": "wirescan-flightlog", "version": "1"})
+            w.add_metadata("origin", {"lat_deg": lat, "lon_deg": "10.4011", "alt_m": "12.0"})
+            from test_flightlog_independent import CameraCalibration, build_file_descriptor_set
+            cal_s = w.register_schema("foxglove.CameraCalibration", "protobuf",
+                                      build_file_descriptor_set(CameraCalibration)
+                                      .SerializeToString())
+            cal_c = w.register_channel("/camera/calibration", "protobuf", cal_s)
+            cal = CameraCalibration(width=80, height=60, K=[70, 0, 40, 0, 70, 30, 0, 0, 1])
+            w.add_message(cal_c, log_time=1, publish_time=1, data=cal.SerializeToString())
+            img_s = w.register_schema("foxglove.CompressedImage", "jsonschema", b"{}")
+            img_c = w.register_channel("/camera/image", "json", img_s)
+            cap_s = w.register_schema("wirescan.Capture", "jsonschema", b"{}")
+            cap_c = w.register_channel("/camera/capture", "json", cap_s)
+            for seq in range(3):
+                pos = [20.0 * seq, 5.0, 30.0]
+                lat_deg, lon_deg, alt_m = true.to_geodetic(pos)
+                t = 10**18 + seq * 10**9
+                img = {"timestamp": {"sec": t // 10**9, "nsec": 0}, "format": "jpeg",
+                       "data": "/9j/"}
+                w.add_message(img_c, log_time=t, publish_time=t, sequence=seq,
+                              data=json.dumps(img).encode())
+                cap = {"seq": seq, "stamp_ns": t, "position_enu_m": pos,
+                       "q_enu_camera_xyzw": [0, 0, 0, 1], "lat_deg": lat_deg,
+                       "lon_deg": lon_deg, "alt_m": alt_m}
+                w.add_message(cap_c, log_time=t, publish_time=t, sequence=seq,
+                              data=json.dumps(cap).encode())
+            w.finish()
+
+    good, bad = tmp_path / "good.mcap", tmp_path / "bad.mcap"
+    write(good, "43.7201")
+    write(bad, "47.7201")  # '3' -> '7': one flipped bit
+    assert FlightLog.open(good).origin is not None
+    log = FlightLog.open(bad)
+    with pytest.raises(DamagedMetadataError, match="geotags"):
+        _ = log.origin

@@ -136,7 +136,7 @@ def with_checksum(name: str, data: dict[str, str]) -> dict[str, str]:
 def _one_bit_apart(a: str, b: str) -> bool:
     if len(a) != len(b):
         return False
-    flips = sum(bin(ord(x) ^ ord(y)).count("1") for x, y in zip(a, b, strict=True))
+    flips = sum((ord(x) ^ ord(y)).bit_count() for x, y in zip(a, b, strict=True))
     return flips == 1
 
 

@@ -37,6 +37,7 @@ from ..errors import (
     UnsupportedVersionError,
     WrongFormatError,
 )
+from ..geo import EnuFrame
 from . import contract, foxglove
 from .records import Calibration, CameraMount, CaptureRecord, LogMessage, Origin
 from .scan import Damage, ScanEnd, scan
@@ -304,13 +305,13 @@ class FlightLog:
                 self.events.append(LogMessage(topic, schema.name if schema else "",
                                               record.log_time, record.publish_time,
                                               record.sequence, msg))
-        except Exception as exc:  # a message this reader cannot use: said, skipped
+        except Exception as exc:  # noqa: BLE001  (a message this reader cannot use: said, skipped)
             what = f"photo seq {record.sequence}" if topic == contract.TOPIC_IMAGE else \
                 f"a {topic} message"
             if topic == contract.TOPIC_IMAGE:
-                self.unreadable_photos.append(
-                    (record.sequence, f"photo seq {record.sequence} could not be read as a "
-                     f"foxglove.CompressedImage ({exc})"))
+                why = (f"photo seq {record.sequence} could not be read as a "
+                       f"foxglove.CompressedImage ({exc})")
+                self.unreadable_photos.append((record.sequence, why))
             self.warnings.append(f"{what} could not be read ({type(exc).__name__}: {exc}); "
                                  "skipped")
         return None
@@ -355,6 +356,7 @@ class FlightLog:
         lost = [c.seq for c in self.captures if (c.seq, c.stamp_ns) not in photo_keys]
         if lost:
             self.warnings.append(f"capture records without a photo (seq {_ranges(lost)})")
+        self._check_origin_against_geotags()
         for name, problem in sorted(self.metadata_problems.items()):
             self.warnings.append(f"metadata record '{name}' {problem}: its values are not used")
         if contract.META_ORIGIN not in self.metadata and \
@@ -384,6 +386,42 @@ class FlightLog:
                 self.warnings.append(
                     f"file was cut ({r.reason}); recovered every complete message, "
                     f"lost {r.cut_bytes} bytes at the end{lost_s}")
+
+    def _check_origin_against_geotags(self) -> None:
+        """The origin against the photos' own geotags (``lat_deg``/``lon_deg`` of the
+        capture records, where a writer gives them): ``position_enu_m`` put back on the
+        globe from the origin must land near them. Catches a damaged origin where no
+        checksum can (a writer that writes none). Horizontal only: heights may be on
+        another datum (MSL vs ellipsoid: tens of metres)."""
+        data = self.metadata.get(contract.META_ORIGIN)
+        if not data or contract.META_ORIGIN in self.metadata_problems:
+            return
+        try:
+            o = Origin.from_metadata(data)
+            frame = EnuFrame(o.lat_deg, o.lon_deg, o.alt_m)
+        except (KeyError, ValueError):
+            return  # the origin property says why
+        caps = [c for c in self.captures if c.lat_deg is not None and c.lon_deg is not None]
+        if not caps or not all(math.isfinite(v) for v in (o.lat_deg, o.lon_deg, o.alt_m)):
+            return
+        off = [float(np.hypot(*(frame.to_enu(c.lat_deg, c.lon_deg, o.alt_m)[:2]  # type: ignore[arg-type]
+                                - np.asarray(c.position_enu_m[:2], float)))) for c in caps]
+        sigmas = [max(c.position_sigma_m[:2]) for c in caps if c.position_sigma_m]
+        # 5 sigma of the photos' own horizontal prior, and never under 10 m: a geotag may
+        # be the antenna's while position_enu_m is the camera's, extrapolated to mid-exposure
+        # (metres at survey speeds); a damaged digit of the origin moves it by 1 m (5th
+        # decimal) to 1000 km.
+        tolerance_m = max(10.0, 5.0 * float(np.median(sigmas)) if sigmas else 10.0)
+        median_m = float(np.median(off))
+        if median_m <= tolerance_m:
+            return
+        text = (f"disagrees with the photos' own geotags: they lie {median_m:.0f} m from where "
+                f"the origin puts them (median of {len(caps)}; tolerance {tolerance_m:.0f} m)")
+        if contract.META_ORIGIN in self.metadata_verified:  # as written: the writer's error
+            self.warnings.append(f"the origin {text}")
+        else:
+            self.metadata.pop(contract.META_ORIGIN)
+            self.metadata_problems[contract.META_ORIGIN] = text
 
     # ------------------------------------------------------------------ metadata
     @property
@@ -465,7 +503,7 @@ class FlightLog:
                 continue
             try:
                 yield _log_message(channel, schema, record, decoders)
-            except Exception:  # noqa: BLE001  (reported at open)
+            except Exception:  # noqa: BLE001, S112  (undecodable: reported by open())
                 continue
 
     def iter_photos(self) -> Iterator[Photo]:

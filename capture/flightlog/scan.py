@@ -50,7 +50,11 @@ from mcap.records import (
     Schema,
     Statistics,
 )
-from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk, get_chunk_data_stream
+from mcap.stream_reader import (
+    CRCValidationError,
+    StreamReader,
+    breakup_chunk,
+)
 
 from ..errors import EmptyLogError, NotMcapError, TruncatedHeaderError
 
@@ -182,7 +186,7 @@ class _Read:
 
 
 def _bit_flips(a: int, b: int) -> int:
-    return bin(a ^ b).count("1")
+    return (a ^ b).bit_count()
 
 
 def check_start(path: str, f: IO[bytes], size: int) -> list[Damage]:
@@ -256,7 +260,7 @@ def read_summary(f: IO[bytes], size: int, end: ScanEnd) -> Summary | None:
                 summary.metadata_indexes.append(record)
             elif isinstance(record, AttachmentIndex):
                 summary.attachment_indexes.append(record)
-    except Exception:  # a CRC-valid summary that does not parse: a foreign writer's bug
+    except Exception:  # noqa: BLE001  (a CRC-valid summary that does not parse: a writer's bug)
         end.summary_state = "damaged"
         return None
     if tail[_FOOTER_BYTES:] != MAGIC:
@@ -288,7 +292,7 @@ def _read_chunk(f: IO[bytes], pos: int, size: int, opcode: int, length: int) -> 
     f.seek(body)
     try:
         chunk = Chunk.read(ReadDataStream(io.BytesIO(f.read(inner))))
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001  (damaged bytes make any parser raise anything)
         raise _Bad("chunk", f"damaged chunk header: {exc}") from None
     if chunk.compression not in _COMPRESSIONS:
         raise _Bad("chunk", f"damaged chunk header (compression {chunk.compression!r})")
@@ -300,7 +304,7 @@ def _read_chunk(f: IO[bytes], pos: int, size: int, opcode: int, length: int) -> 
             raise _Bad("chunk", "damaged chunk (its CRC does not match its contents)") from None
         note.append("the chunk's CRC field has one flipped bit; its contents are whole")
         records = breakup_chunk(chunk, validate_crc=False)
-    except Exception as exc:  # decompression or inner records fail
+    except Exception as exc:  # noqa: BLE001  (decompression or inner records fail)
         raise _Bad("chunk", f"damaged chunk ({type(exc).__name__}: {exc})") from None
     if opcode != Opcode.CHUNK:
         note.append(f"record type damaged (0x{opcode:02x}); read as the chunk it holds")
@@ -355,7 +359,7 @@ def _read_at(f: IO[bytes], pos: int, size: int) -> _Read:
             record = Message.read(stream, length)
         else:
             record = _PARSERS[opcode](stream)
-    except Exception as exc:
+    except Exception as exc:  # noqa: BLE001  (damaged bytes: any parser error)
         raise _Bad(name, f"damaged {name} record ({type(exc).__name__}: {exc})",
                    record_end=record_end) from None
     if stream.count != length:

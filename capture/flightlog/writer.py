@@ -42,10 +42,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
+import numpy as np
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
-
-import numpy as np
 
 from ..errors import WriterClosed, WriterError, WriterQueueFull
 from ..rotations import quat_mul, quat_to_matrix
