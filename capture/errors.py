@@ -32,6 +32,10 @@ class NotMcapError(FlightLogError):
     """The file does not start with the MCAP magic bytes."""
 
 
+class DamagedLogError(FlightLogError):
+    """An MCAP file whose start (magic, header) is damaged: what identifies it is lost."""
+
+
 class EmptyLogError(FlightLogError):
     """The file has zero bytes."""
 

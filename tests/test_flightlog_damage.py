@@ -19,7 +19,7 @@ from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import breakup_chunk
 
-from capture.errors import DamagedMetadataError, MissingTopicError
+from capture.errors import DamagedLogError, DamagedMetadataError, MissingTopicError
 from capture.flightlog import FlightLog, contract
 
 PHOTOS = 8
@@ -298,3 +298,28 @@ def test_origin_without_checksum_is_checked_against_the_geotags(tmp_path: Path) 
     log = FlightLog.open(bad)
     with pytest.raises(DamagedMetadataError, match="geotags"):
         _ = log.origin
+
+
+@pytest.mark.parametrize("cut", [False, True])
+def test_zeroed_sectors_lose_only_the_chunks_they_touch(tmp_path: Path, whole, cut: bool) -> None:
+    """A bad 4 KiB sector read back as zeros (what a failing card does) at 40 places:
+    only photos whose chunk overlaps the sector are lost, with or without the summary."""
+    path, photos, chunks = whole
+    data = path.read_bytes()
+    if cut:
+        data = data[: chunks[PHOTOS - 1][0] + 3000]
+        photos = {s: v for s, v in photos.items() if chunks[s][1] <= len(data)}
+    rng = random.Random(4)
+    bad = tmp_path / "sector.mcap"
+    for k in range(40):
+        start = 0 if k == 0 else rng.randrange(0, len(data) - 4096) // 4096 * 4096
+        bad.write_bytes(data[:start] + bytes(4096) + data[start + 4096:])
+        try:
+            log = FlightLog.open(bad)
+        except (DamagedMetadataError, DamagedLogError):  # the first sector: magic, flight
+            assert start < metadata_ranges(path)[contract.META_FLIGHT][1]
+            continue
+        got = {p.seq: (p.data, p.capture) for p in log.iter_photos()}
+        touched = {s for s, (a, b) in chunks.items() if a < start + 4096 and start < b}
+        assert all(v == photos[s] for s, v in got.items())
+        assert set(photos) - touched <= set(got), f"sector at {start}"

@@ -3,12 +3,14 @@
 from . import contract
 from .reader import FlightLog, Photo, PhotoRef, Recovery, TopicInfo
 from .records import Calibration, CameraMount, CaptureRecord, LogMessage, Origin
+from .scan import Damage
 from .writer import Durable, FlightLogWriter
 
 __all__ = [
     "Calibration",
     "CameraMount",
     "CaptureRecord",
+    "Damage",
     "Durable",
     "FlightLog",
     "FlightLogWriter",

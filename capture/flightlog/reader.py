@@ -329,6 +329,11 @@ class FlightLog:
                                            f"the 'flight' metadata record {problem}: its "
                                            "format and version cannot be trusted")
             return
+        unnamed = [n for n in self.metadata_problems if n.startswith("metadata at byte")]
+        if flight is None and unnamed:
+            raise DamagedMetadataError(self.path, contract.META_FLIGHT,
+                                       "no readable 'flight' metadata record, and the damaged "
+                                       f"{unnamed[0]} may have been it")
         if flight is None:
             raise WrongFormatError(self.path, "an MCAP file but not a wirescan flight log "
                                    "(no 'flight' metadata record)")

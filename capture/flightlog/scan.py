@@ -56,7 +56,7 @@ from mcap.stream_reader import (
     breakup_chunk,
 )
 
-from ..errors import EmptyLogError, NotMcapError, TruncatedHeaderError
+from ..errors import DamagedLogError, EmptyLogError, NotMcapError, TruncatedHeaderError
 
 MAGIC = b"\x89MCAP0\r\n"
 _PREFIX = struct.Struct("<BQ")
@@ -205,6 +205,12 @@ def check_start(path: str, f: IO[bytes], size: int) -> list[Damage]:
             damage.append(Damage(0, len(MAGIC), "magic", "one bit of the MCAP magic flipped",
                                  repaired=True))
         else:
+            f.seek(max(0, size - len(MAGIC)))
+            if size > 2 * len(MAGIC) and f.read(len(MAGIC)) == MAGIC or \
+                    _search(f, len(MAGIC), size, {}, stop=min(size, 1 << 24)) is not None:
+                raise DamagedLogError(path, "the start of the file is damaged (no MCAP magic "
+                                      "there, but MCAP records follow): the metadata that "
+                                      "identifies the flight is lost")
             raise NotMcapError(path, "not an MCAP file (no MCAP magic at its start)")
     if len(head) < len(MAGIC):
         raise TruncatedHeaderError(path, f"cut inside the MCAP header ({size} bytes in all)")
