@@ -18,6 +18,7 @@ violation metres were flagged and how many flags lie more than 1 m above it.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import math
 import sys
@@ -28,11 +29,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from process.clearance import CELL_RADIUS_M, Surface, wire_clearance  # noqa: E402
-from process.reconstruct import reconstruct  # noqa: E402
-from sim.scene import cap_megapixels, load_scene  # noqa: E402
-from sim.world import build_world  # noqa: E402
-from sim.world_flight import simulate_world_flight  # noqa: E402
+from process.clearance import CELL_RADIUS_M, Surface, wire_clearance
+from process.reconstruct import ProcessError, reconstruct
+from sim.scene import cap_megapixels, load_scene
+from sim.world import build_world
+from sim.world_flight import simulate_world_flight
 
 SAMPLE_M = 0.2  # the true surface sampled this finely (the 2 m cell holds ~300 samples)
 
@@ -65,7 +66,7 @@ def true_surface(world, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         parts.append(roof)
     for f in world.fences:
         posts = np.asarray(f.posts_enu_m, float)
-        for p0, p1 in zip(posts[:-1], posts[1:]):
+        for p0, p1 in itertools.pairwise(posts):
             k = np.linspace(0, 1, max(2, int(np.linalg.norm(p1 - p0) / SAMPLE_M)))
             parts.append(p0 + np.outer(k, p1 - p0) + [0, 0, f.height_m])
     pts = np.vstack(parts)
@@ -95,8 +96,17 @@ def true_clearance(points_enu: np.ndarray, truth_wire: np.ndarray, surface: np.n
 def bench(scene, out: Path, threshold: float | None) -> dict:
     t0 = time.monotonic()
     log, truth_path = simulate_world_flight(scene, out, progress=lambda s: None)
-    rec = reconstruct(log, out / "work", progress=lambda s: None)
-    truth = json.loads(truth_path.read_text())
+    try:
+        rec = reconstruct(log, out / "work", progress=lambda s: None)
+    except ProcessError as exc:
+        return {"scene": scene.name, "error": str(exc)}
+    row = measure(rec, scene, json.loads(truth_path.read_text()), threshold)
+    row["seconds"] = round(time.monotonic() - t0, 1)
+    return row
+
+
+def measure(rec, scene, truth: dict, threshold: float | None) -> dict:
+    """Our clearance (to the SfM points) against the truth's, metre by metre."""
     world = build_world(scene)
     thr = threshold if threshold is not None else scene.terrain.min_clearance_m + 2.0
     sfm = Surface("SfM points", rec.sfm_points)
@@ -127,8 +137,7 @@ def bench(scene, out: Path, threshold: float | None) -> dict:
             "err_max_m": round(float(e.max()), 3) if len(e) else None,
             "bias_m": round(float(np.median(errs)), 3) if len(e) else None,
             "threshold_m": thr, "true_violation_metres": true_viol,
-            "flagged_of_them": flagged_true, "flags_1m_above": false_flags,
-            "seconds": round(time.monotonic() - t0, 1)}
+            "flagged_of_them": flagged_true, "flags_1m_above": false_flags}
 
 
 def main() -> int:
