@@ -214,3 +214,26 @@ def test_result_mcap_decodes_with_foxglove_schemas(result) -> None:
     assert name == "foxglove.PointCloud"
     xyz = np.frombuffer(cloud.data, "<f4").reshape(-1, 3)
     assert np.allclose(xyz, rec.sfm_points, atol=1e-3)
+
+
+def test_a_log_without_origin_gives_local_outputs_and_says_so(tmp_path, result) -> None:
+    import dataclasses
+
+    import laspy
+
+    rec, _, _ = result
+    local = dataclasses.replace(rec, origin=None)
+    paths = write_outputs(tmp_path, local)
+    assert "kml" not in paths
+    data = json.loads(paths["reconstruction"].read_text())
+    assert data["georeferencing"] is None
+    assert any("no origin" in w for w in data["warnings"])
+    las = laspy.read(paths["las"])
+    assert las.header.parse_crs() is None
+    assert np.allclose(np.column_stack([las.x, las.y, las.z])[: len(rec.wires[0].points_enu)],
+                       rec.wires[0].points_enu, atol=0.001)
+    assert json.loads(paths["geojson"].read_text())["features"] == []
+    from process.report import write_report
+
+    page = write_report(tmp_path, local, data).read_text()
+    assert "The log has no origin: local enu metres only" in page
