@@ -14,20 +14,16 @@ damaged record is reported in :attr:`FlightLog.metadata_problems` and never used
 
 from __future__ import annotations
 
-import base64
-import json
 import logging
 import math
 import os
 from array import array
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import cv2
 import numpy as np
 from mcap.records import Channel, Header, Message, Metadata, Schema
-from mcap_protobuf.decoder import DecoderFactory
 
 from ..errors import (
     DamagedMetadataError,
@@ -39,8 +35,10 @@ from ..errors import (
 )
 from ..geo import EnuFrame
 from . import contract, foxglove
+from .messages import Decoders, image_fields, log_message, scan_messages
 from .records import Calibration, CameraMount, CaptureRecord, LogMessage, Origin
-from .scan import Damage, ScanEnd, scan
+from .recovery import Recovery, make_recovery
+from .scan import Damage, ScanEnd
 
 log = logging.getLogger(__name__)
 
@@ -71,45 +69,6 @@ class TopicInfo:
             return None
         span = (self.last_ns - self.first_ns) / 1e9  # type: ignore[operator]
         return (self.count - 1) / span if span > 0 else None
-
-
-@dataclass(frozen=True)
-class Recovery:
-    """What a reader could keep of a file that was cut (writer killed, disk full) or
-    damaged (bytes in the middle that do not read back: a failing card, a bad copy).
-
-    ``cut``: the file ends before its footer. ``damage``: every region skipped (or
-    read despite a hit field: ``repaired``). ``kind``: "cut", "damaged" or
-    "damaged and cut". ``photos_lost``: photos the damage took, where known (from
-    the summary's message counts, or from the gap in ``seq`` around each region);
-    ``lost_seqs`` their sequence numbers where the gaps tell.
-    """
-
-    reason: str
-    file_bytes: int
-    kept_bytes: int
-    last_message_ns: int | None
-    approx_lost_s: float | None
-    cut: bool = True
-    damage: tuple[Damage, ...] = ()
-    summary: str = "missing"
-    photos_lost: int | None = None
-    lost_seqs: tuple[int, ...] = ()
-    cut_bytes: int = 0
-
-    @property
-    def lost_bytes(self) -> int:
-        return self.file_bytes - self.kept_bytes
-
-    @property
-    def damaged(self) -> bool:
-        return bool(self.damage)
-
-    @property
-    def kind(self) -> str:
-        if self.damage and self.cut:
-            return "damaged and cut"
-        return "damaged" if self.damage else "cut"
 
 
 @dataclass(frozen=True)
@@ -149,6 +108,10 @@ class Photo:
                 f"photo seq {self.seq} ({len(self.data)} bytes) does not decode as {self.format}",
             )
         return img
+
+
+_INDEXED_TOPICS = {contract.TOPIC_IMAGE, contract.TOPIC_CAPTURE, contract.TOPIC_CALIBRATION,
+                   contract.TOPIC_EVENT}
 
 
 class FlightLog:
@@ -202,14 +165,13 @@ class FlightLog:
 
     def _index(self) -> None:
         end = ScanEnd()
-        decoders = _Decoders()
+        decoders = Decoders()
         raw_metadata: list[Metadata] = []
         last_ns: int | None = None
         last_seq: int | None = None
         open_damage: list[Damage] = []  # regions still waiting for the first photo after
         seen_damage = 0
-        photo_channels: set[int] = set()
-        for channel, schema, record in _records(self.path, end, raw_metadata):
+        for channel, schema, record in scan_messages(self.path, end, raw_metadata):
             for d in end.damage[seen_damage:]:
                 d.before_ns, d.seq_before = last_ns, last_seq
                 open_damage.append(d)
@@ -228,7 +190,6 @@ class FlightLog:
                     d.after_ns = record.log_time
             seq = self._take(channel, schema, record, decoders)
             if seq is not None:
-                photo_channels.add(channel.id)
                 for d in open_damage:
                     if d.seq_before is not None and seq > d.seq_before + 1:
                         d.lost_seqs = tuple(range(d.seq_before + 1, seq))
@@ -236,7 +197,8 @@ class FlightLog:
                 last_seq = seq
         self._take_metadata(raw_metadata, end)
         if end.cut or end.damage:
-            self.recovery = _recovery(end, self.topics, last_ns, len(self.photos), photo_channels)
+            self.recovery = make_recovery(end, (t.first_ns for t in self.topics.values() if t.count),
+                                          last_ns, len(self.photos), contract.TOPIC_IMAGE)
 
     def _take_metadata(self, records: list[Metadata], end: ScanEnd) -> None:
         """Keep the metadata records that pass their checksum; report the others."""
@@ -276,7 +238,7 @@ class FlightLog:
                     self.metadata_problems[n] = f"is unreadable ({d.detail})"
 
     def _take(self, channel: Channel, schema: Schema | None, record: Message,
-              decoders: _Decoders) -> int | None:
+              decoders: Decoders) -> int | None:
         """Keep what the index needs of one message; the photo's seq if it is one."""
         topic = channel.topic
         if topic not in _INDEXED_TOPICS:
@@ -284,7 +246,7 @@ class FlightLog:
         try:
             msg = decoders.decode(channel, schema, record.data)
             if topic == contract.TOPIC_IMAGE:
-                stamp, fmt, data = _image_fields(msg, record.publish_time)
+                stamp, fmt, data = image_fields(msg, record.publish_time)
                 self.photos.append(PhotoRef(record.sequence, stamp, fmt, len(data)))
                 return record.sequence
             if topic == contract.TOPIC_CAPTURE:
@@ -500,14 +462,14 @@ class FlightLog:
         index pass said so in ``warnings``).
         """
         wanted = None if topics is None else set(topics)
-        decoders = _Decoders()
-        for channel, schema, record in _records(self.path, ScanEnd(), []):
+        decoders = Decoders()
+        for channel, schema, record in scan_messages(self.path, ScanEnd(), []):
             if isinstance(record, Header):
                 continue
             if wanted is not None and channel.topic not in wanted:
                 continue
             try:
-                yield _log_message(channel, schema, record, decoders)
+                yield log_message(channel, schema, record, decoders)
             except Exception:  # noqa: BLE001, S112  (undecodable: reported by open())
                 continue
 
@@ -516,163 +478,10 @@ class FlightLog:
         index = self._captures_by_key
         for m in self.messages([contract.TOPIC_IMAGE]):
             try:
-                stamp, fmt, data = _image_fields(m.data, m.publish_time_ns)
+                stamp, fmt, data = image_fields(m.data, m.publish_time_ns)
             except ValueError:
                 continue
             yield Photo(m.sequence, stamp, fmt, data, index.get((m.sequence, stamp)), self.path)
-
-
-_INDEXED_TOPICS = {contract.TOPIC_IMAGE, contract.TOPIC_CAPTURE, contract.TOPIC_CALIBRATION,
-                   contract.TOPIC_EVENT}
-
-
-def _image_fields(msg: Any, publish_ns: int) -> tuple[int, str, bytes]:
-    """(mid-exposure stamp, format, bytes) of a ``foxglove.CompressedImage``, protobuf or
-    JSON (Foxglove's JSON form: ``timestamp`` {sec, nsec}, ``data`` base64)."""
-    if isinstance(msg, dict):
-        data = msg.get("data")
-        if isinstance(data, str):
-            try:
-                raw = base64.b64decode(data, validate=True)
-            except ValueError:
-                raise ValueError("its data is not base64") from None
-        elif isinstance(data, list) and all(isinstance(v, int) and 0 <= v < 256 for v in data):
-            raw = bytes(data)
-        else:
-            raise ValueError("no image data in it")
-        ts = msg.get("timestamp")
-        stamp = publish_ns
-        if isinstance(ts, dict) and isinstance(ts.get("sec"), int):
-            stamp = ts["sec"] * 1_000_000_000 + int(ts.get("nsec", 0))
-        return stamp, str(msg.get("format", "")), raw
-    if hasattr(msg, "HasField") and hasattr(msg, "data") and hasattr(msg, "format"):
-        stamp = foxglove.stamp_ns(msg.timestamp) if msg.HasField("timestamp") else publish_ns
-        return stamp, msg.format, bytes(msg.data)
-    raise ValueError("not a foxglove.CompressedImage")
-
-
-def _records(path: str, end: ScanEnd, metadata: list[Metadata]
-             ) -> Iterator[tuple[Channel, Schema | None, Any]]:
-    """(channel, schema, message) of every message whose channel is known, and
-    (None, None, header); metadata records are appended to ``metadata``.
-
-    A channel whose Channel record was lost to damage is taken from the summary,
-    or from the ``wirescan.channel`` metadata its writer left outside the chunks.
-    """
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    fallback: dict[int, tuple[Channel, Schema | None]] = {}
-    for record in scan(path, end):
-        if isinstance(record, Message):
-            channel = channels.get(record.channel_id)
-            if channel is not None:
-                schema = schemas.get(channel.schema_id)
-                if schema is None and end.summary is not None:
-                    schema = end.summary.schemas.get(channel.schema_id)
-                yield channel, schema, record
-                continue
-            if end.summary is not None and record.channel_id in end.summary.channels:
-                channel = end.summary.channels[record.channel_id]
-                yield channel, end.summary.schemas.get(channel.schema_id), record
-            elif record.channel_id in fallback:
-                channel, schema = fallback[record.channel_id]
-                yield channel, schemas.get(channel.schema_id, schema), record
-        elif isinstance(record, Schema):
-            schemas[record.id] = record
-        elif isinstance(record, Channel):
-            channels[record.id] = record
-        elif isinstance(record, Metadata):
-            if record.name == contract.META_CHANNEL:
-                known = _channel_from_metadata(record)
-                if known is not None:
-                    fallback[known[0].id] = known
-            metadata.append(record)
-        elif isinstance(record, Header):
-            yield None, None, record  # type: ignore[misc]
-
-
-def _channel_from_metadata(record: Metadata) -> tuple[Channel, Schema | None] | None:
-    data = dict(record.metadata)
-    if contract.metadata_problem(record.name, data, False) is not None:
-        return None
-    try:
-        channel_id = int(data["channel_id"])
-        schema_id = int(data.get("schema_id", "0"))
-        channel = Channel(id=channel_id, topic=data["topic"], schema_id=schema_id,
-                          message_encoding=data["message_encoding"], metadata={})
-    except (KeyError, ValueError):
-        return None
-    name = data.get("schema_name", "")
-    schema = None
-    if name in foxglove.MESSAGE_CLASSES:  # the schema itself is Foxglove's, known here
-        schema = Schema(id=0x10000 + channel_id, name=name, encoding="protobuf",
-                        data=foxglove.schema_data(name))
-    elif name:
-        schema = Schema(id=0x10000 + channel_id, name=name,
-                        encoding=data.get("schema_encoding", ""), data=b"")
-    return channel, schema
-
-
-class _Decoders:
-    def __init__(self) -> None:
-        self._factory = DecoderFactory()
-        self._by_channel: dict[int, Any] = {}
-
-    def decode(self, channel: Channel, schema: Schema | None, data: bytes) -> Any:
-        fn = self._by_channel.get(channel.id)
-        if fn is None:
-            if channel.message_encoding == "json":
-                fn = json.loads
-            else:
-                fn = self._factory.decoder_for(channel.message_encoding, schema)
-                if fn is None:
-                    fn = bytes
-            self._by_channel[channel.id] = fn
-        return fn(data)
-
-
-def _log_message(channel: Channel, schema: Schema | None, record: Message,
-                 decoders: _Decoders) -> LogMessage:
-    return LogMessage(channel.topic, schema.name if schema else "", record.log_time,
-                      record.publish_time, record.sequence,
-                      decoders.decode(channel, schema, record.data))
-
-
-def _recovery(end: ScanEnd, topics: dict[str, TopicInfo], last_ns: int | None,
-              photos_read: int, photo_channels: set[int]) -> Recovery:
-    first = [t.first_ns for t in topics.values() if t.count]
-    approx = None
-    cut_bytes = end.file_bytes - end.cut_at if end.cut_at is not None else 0
-    if end.cut and first and last_ns is not None and last_ns > min(first) and \
-            end.complete_bytes > 0:
-        rate = end.complete_bytes / ((last_ns - min(first)) / 1e9)  # bytes per second
-        approx = cut_bytes / rate if rate > 0 else None
-    damaged_s = sum((d.after_ns - d.before_ns) / 1e9 for d in end.damage
-                    if not d.repaired and d.after_ns is not None and d.before_ns is not None)
-    if damaged_s:
-        approx = (approx or 0.0) + damaged_s
-    lost_seqs = tuple(sorted({s for d in end.damage for s in d.lost_seqs}))
-    photos_lost: int | None = len(lost_seqs) if lost_seqs or not end.damage else None
-    stats = end.summary.statistics if end.summary is not None else None
-    if stats is not None and end.summary is not None:
-        image_ids = [c.id for c in end.summary.channels.values()
-                     if c.topic == contract.TOPIC_IMAGE]
-        if image_ids:
-            written = sum(stats.channel_message_counts.get(i, 0) for i in image_ids)
-            photos_lost = max(0, written - photos_read)
-    if all(d.repaired for d in end.damage) and not end.cut:
-        photos_lost = 0
-    lost = sum(d.lost_bytes for d in end.damage) + cut_bytes
-    parts = []
-    if end.damage:
-        first_bad = min(end.damage, key=lambda d: d.start)
-        parts.append(f"damaged: {len(end.damage)} region(s), the first at byte "
-                     f"{first_bad.start} ({first_bad.detail})")
-    if end.cut:
-        parts.append(end.reason)
-    return Recovery("; ".join(parts), end.file_bytes, end.file_bytes - lost, last_ns, approx,
-                    cut=end.cut, damage=tuple(end.damage), summary=end.summary_state,
-                    photos_lost=photos_lost, lost_seqs=lost_seqs, cut_bytes=cut_bytes)
 
 
 def _ranges(values: list[int]) -> str:
