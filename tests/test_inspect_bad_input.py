@@ -138,6 +138,19 @@ def _mcap_magic_then_garbage(p: Path) -> None:
     p.write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 20)
 
 
+def _zeroed_first_sector(p: Path) -> None:
+    write_photos(p.with_suffix(".whole"), [jpeg(0), jpeg(1)])
+    data = p.with_suffix(".whole").read_bytes()
+    p.write_bytes(bytes(4096) + data[4096:])
+
+
+def _flight_record_damaged(p: Path) -> None:
+    write_photos(p.with_suffix(".whole"), [jpeg(0)])
+    data = bytearray(p.with_suffix(".whole").read_bytes())
+    data[data.index(b"wirescan-flightlog")] ^= 0x04  # its format value: cannot be trusted
+    p.write_bytes(bytes(data))
+
+
 def _version_words(p: Path) -> None:
     foreign_log(p, flight={**FLIGHT, "version": "one"}, images=[json_image(small_jpeg(), 0)])
 
@@ -172,7 +185,9 @@ BAD = [
     (_text, "not an MCAP file"),
     (_random, "not an MCAP file"),
     (_jpeg_file, "not an MCAP file"),
-    (_mcap_magic_then_garbage, ""),
+    (_mcap_magic_then_garbage, "no header record"),
+    (_zeroed_first_sector, "start of the file is damaged"),
+    (_flight_record_damaged, "'flight' metadata record"),
     (_version_words, "not a version number"),
     (_no_format, "flight.format"),
     (_calibration_garbage, "/camera/calibration"),

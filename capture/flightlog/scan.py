@@ -220,8 +220,9 @@ def check_start(path: str, f: IO[bytes], size: int) -> list[Damage]:
     opcode, length = _PREFIX.unpack(prefix)
     header_ok = opcode == Opcode.HEADER and f.tell() + length <= size
     if not header_ok and _search(f, len(MAGIC) + 1, size, {}) is None:
-        if opcode != Opcode.HEADER and f.tell() + length <= size:
-            raise NotMcapError(path, "MCAP magic present but no header record follows it")
+        if opcode != Opcode.HEADER:
+            raise NotMcapError(path, "MCAP magic present but no header record follows it, "
+                               "and no MCAP record anywhere after it")
         raise TruncatedHeaderError(path, f"cut inside the MCAP header ({size} bytes in all)")
     f.seek(len(MAGIC))
     return damage
