@@ -43,11 +43,13 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
+from scipy.sparse import csr_matrix, lil_matrix, vstack
 from scipy.spatial.transform import Rotation
 
 from .catenary import Catenary
-from .problem import Problem, State, apply_increments, cast, reprojection_px, retriangulate
+from .point_marginal import marginal_rows
+from .problem import (Problem, State, apply_increments, cast, initial_state, reprojection_px,
+                      retriangulate)
 from .wire_fit import parabola_catenary
 
 GAUGE_RAD = 1e-5  # sigma of the mean rotation increment of the cameras
@@ -61,6 +63,11 @@ class FastConfig:
     point_scale: float = 3.0  # soft L1 scale of the point residuals (in their sigmas)
     max_nfev: int = 60
     refine_cameras: bool = True
+    # "marginal": the SfM points' hold on the cameras linearised once with the points
+    # marginalised out (process.point_marginal: a camera refinement costs what its wire
+    # residuals cost); "explicit": every point re-triangulated at every evaluation (the
+    # paper's eps_P; cost grows with points x cameras)
+    points: str = "marginal"
 
 
 def _robust(r: np.ndarray, scale: float, kind: str) -> np.ndarray:
@@ -176,28 +183,41 @@ def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | No
                 out.append(np.where(valid, r, 0.0))
         return np.concatenate(out)
 
+    def prior_terms(state: State) -> list[np.ndarray]:
+        out = []
+        for i in range(p.n_cams) if lay.C else ():
+            prior = p.priors[i] if i < len(p.priors) else None
+            if prior is None:
+                continue
+            sm = p.prior_sigma_m[i]
+            out.append((state.c[i] - prior.position_enu_m) / sm)
+            rv = Rotation.from_matrix(state.R[i] @ prior.R_enu_camera.T).as_rotvec()
+            out.append(rv / p.prior_sigma_rad[i])
+        return out
+
+    def residuals_rest(x: np.ndarray) -> np.ndarray:
+        """Wires and priors: each row depends on one camera (and the shared unknowns)."""
+        state, cats = lay.unpack(p, x)
+        return np.concatenate([_robust(wire_residuals(state, cats), scale, kind)
+                               / cfg.sigma_wire_px] + prior_terms(state))
+
     def residuals(x: np.ndarray) -> np.ndarray:
         state, cats = lay.unpack(p, x)
         out = [_robust(wire_residuals(state, cats), scale, kind) / cfg.sigma_wire_px]
         if use_points:
             r = reprojection_px(p, state, retriangulate(p, state)).ravel() / sigma_p
             out.append(_robust(r, cfg.point_scale, "soft_l1"))
+        out += prior_terms(state)
         if lay.C:
-            for i in range(p.n_cams):
-                prior = p.priors[i] if i < len(p.priors) else None
-                if prior is None:
-                    continue
-                sm = p.prior_sigma_m[i]
-                out.append((state.c[i] - prior.position_enu_m) / sm)
-                rv = Rotation.from_matrix(state.R[i] @ prior.R_enu_camera.T).as_rotvec()
-                out.append(rv / p.prior_sigma_rad[i])
             # the global orientation was settled by the alignment to all the priors
             # (positions and gravity); here only the cameras' relative poses may change,
             # else the wires buy a fraction of a pixel with a roll of the whole survey
             out.append(np.mean(x[:6 * lay.C].reshape(-1, 6)[:, :3], axis=0) / GAUGE_RAD)
         return np.concatenate(out)
 
-    if lay.C:  # cameras: large and sparse
+    if lay.C and use_points and cfg.points == "marginal":
+        res, evaluations = _solve_marginal(p, lay, cfg, x0, residuals_rest, sigma_p)
+    elif lay.C:  # cameras: large and sparse
         sparsity = _sparsity(p, lay, use_points)
         res = least_squares(residuals, x0, jac_sparsity=sparsity, method="trf",
                             x_scale="jac", tr_solver="lsmr", max_nfev=cfg.max_nfev)
@@ -213,7 +233,41 @@ def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | No
                     wire_residuals(state, cats))
 
 
-def _sparsity(p: Problem, lay: _Layout, use_points: bool) -> lil_matrix:
+def _solve_marginal(p: Problem, lay: _Layout, cfg: FastConfig, x0: np.ndarray,
+                    residuals_rest, sigma_p: float):
+    """The camera stage with the points marginalised: rows that are linear in ``x``
+    (the points' quadratic form, the gauge) get their constant Jacobian; the rest (each
+    row one camera and the shared unknowns) a finite-difference Jacobian whose columns
+    are grouped, so its cost does not grow with the number of cameras."""
+    U = marginal_rows(p, initial_state(p), sigma_p, cfg.point_scale)
+    n_cam = 6 * lay.C
+    J_lin = np.zeros((len(U) + 3, lay.n))
+    J_lin[:len(U), :n_cam] = U[:, :n_cam]
+    for k in range(3):  # the mean rotation increment
+        J_lin[len(U) + k, k:n_cam:6] = 1.0 / (lay.C * GAUGE_RAD)
+    c_lin = np.concatenate([U[:, n_cam], np.zeros(3)])
+    J_lin_sparse = csr_matrix(J_lin)
+    structure = _sparsity(p, lay, False, gauge=False).tocsc()
+    from scipy.optimize._numdiff import approx_derivative, group_columns
+
+    groups = group_columns(structure)
+    n_groups = int(groups.max() + 1)
+    counts = {"jac": 0}
+
+    def fun(x: np.ndarray) -> np.ndarray:
+        return np.concatenate([residuals_rest(x), J_lin @ x + c_lin])
+
+    def jac(x: np.ndarray) -> csr_matrix:
+        counts["jac"] += 1
+        J_rest = approx_derivative(residuals_rest, x, sparsity=(structure, groups))
+        return vstack([csr_matrix(J_rest), J_lin_sparse], format="csr")
+
+    res = least_squares(fun, x0, jac=jac, method="trf", x_scale="jac", tr_solver="lsmr",
+                        max_nfev=cfg.max_nfev)
+    return res, int(res.nfev + counts["jac"] * (n_groups + 1))
+
+
+def _sparsity(p: Problem, lay: _Layout, use_points: bool, gauge: bool = True) -> lil_matrix:
     rows = []  # list of column lists
     idx = p.cam_index
 
@@ -238,7 +292,8 @@ def _sparsity(p: Problem, lay: _Layout, use_points: bool) -> lil_matrix:
         for i in range(p.n_cams):
             if i < len(p.priors) and p.priors[i] is not None:
                 rows.extend([cam_cols(i)] * 6)
-        rows.extend([[c for i in range(p.n_cams) for c in cam_cols(i)[:3]]] * 3)
+        if gauge:
+            rows.extend([[c for i in range(p.n_cams) for c in cam_cols(i)[:3]]] * 3)
     J = lil_matrix((len(rows), lay.n), dtype=np.int8)
     for r, cols in enumerate(rows):
         J.rows[r] = sorted(cols)

@@ -1,13 +1,17 @@
 """Structure from Motion with pycolmap, brought into the log's ``enu`` frame.
 
-SIFT on every photo (``max_image_size`` caps extraction), matching (exhaustive
-for a few photos, sequential for long flights), incremental mapping with the
-log's calibration held fixed (one camera). The incremental mapper is retried
-with smaller initial triangulation angles when it cannot start: a survey's
-features are far away compared to its baselines (the paper's situation).
-The model is then moved into ``enu`` by a similarity fitted to the priors'
-positions (weighted by their sigmas) *and* their gravity directions together:
-positions alone leave the roll about a straight flight path free.
+SIFT on every photo (``max_image_size`` caps extraction; no upsampled first
+octave), extracted once, a couple of photos per call so that the run can say
+how far it is; the pairs to match chosen from the pose priors (each photo with
+its nearest neighbours that look the same way; every pair for a few photos or
+when priors are missing), matched a few pairs per call; incremental mapping
+with the log's calibration held fixed (one camera), reporting each photo it
+registers. The mapper is retried on the same matches with smaller initial
+triangulation angles when it cannot start: a survey's features are far away
+compared to its baselines (the paper's situation). The model is then moved into
+``enu`` by a similarity fitted to the priors' positions (weighted by their
+sigmas) *and* their gravity directions together: positions alone leave the
+roll about a straight flight path free.
 """
 
 from __future__ import annotations
@@ -15,7 +19,6 @@ from __future__ import annotations
 import logging
 import shutil
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -25,6 +28,7 @@ from capture.errors import WirescanError
 from capture.flightlog import Calibration, CaptureRecord
 
 from .camera_model import Pose
+from .progress import ProgressFn, Tracker
 
 log = logging.getLogger(__name__)
 
@@ -40,8 +44,20 @@ class SfmConfig:
     # (cameras refined on every SfM point, two SfM runs each)
     max_image_size: int = 3200
     max_num_features: int = 8192
-    matching: str = "auto"  # "exhaustive", "sequential" or "auto" (exhaustive up to 40 photos)
+    # COLMAP's default -1 first doubles the photo: on drone-3wire's 11 photos (2400 px)
+    # SIFT took 90.6 s that way and 15.6 s from the photo itself (0), 13.8 k against
+    # 14.0 k features per photo
+    first_octave: int = 0
+    # "auto": pairs from the pose priors (exhaustive for a few photos or when a photo
+    # has no prior), "spatial" (the priors always), "exhaustive", "sequential"
+    matching: str = "auto"
+    # spatial pairs: each photo with this many nearest photos (by the priors' centres)
+    # that look the same way; on a straight pass that is 4 on each side (the corridor's
+    # photos 4 apart, 48 m, still share most of their view: its 27 photos are 310 m of
+    # a line seen from 40 m off it), about 4 pairs per photo in all
+    spatial_neighbours: int = 8
     sequential_overlap: int = 6
+    pairs_per_call: int = 8  # matched per pycolmap call, so progress is per few pairs
     init_min_tri_angles_deg: tuple[float, ...] = (16.0, 4.0, 2.0)
     num_threads: int = 2
     gravity_weight: float = 1.0  # of gravity against positions, beyond their sigmas
@@ -71,6 +87,8 @@ class SfmResult:
     alignment: Similarity | None
     warnings: list[str] = field(default_factory=list)
     seconds: float = 0.0
+    # extraction_s, matching_s, mapping_s, pairs, pairs_exhaustive
+    stats: dict[str, float] = field(default_factory=dict)
 
 
 def image_name(seq: int) -> str:
@@ -94,7 +112,7 @@ def _camera(cal: Calibration) -> tuple[str, str]:
 
 def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
             priors: dict[int, CaptureRecord], workdir: Path, cfg: SfmConfig = SfmConfig(),
-            progress: Callable[[str], None] = lambda s: None) -> SfmResult:
+            progress: ProgressFn = lambda s: None) -> SfmResult:
     import pycolmap
 
     # COLMAP logs every step (hundreds of lines) and its failures (which the run reports
@@ -111,47 +129,52 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
         name = image_name(seq)
         (images / name).write_bytes(data)
         names[name] = seq
-    db = str(workdir / "database.db")
-    reader = pycolmap.ImageReaderOptions()
-    reader.camera_model, reader.camera_params = _camera(cal)
-    extraction = pycolmap.FeatureExtractionOptions()
-    extraction.num_threads = cfg.num_threads
-    extraction.max_image_size = cfg.max_image_size
-    extraction.sift.max_num_features = cfg.max_num_features
-    progress(f"SIFT features of {len(photos)} photos (max {cfg.max_image_size} px)")
-    pycolmap.extract_features(db, str(images), camera_mode=pycolmap.CameraMode.SINGLE,
-                              reader_options=reader, extraction_options=extraction,
-                              device=pycolmap.Device.cpu)
-    exhaustive = cfg.matching == "exhaustive" or (cfg.matching == "auto" and len(photos) <= 40)
-    progress(f"matching ({'exhaustive' if exhaustive else 'sequential'})")
-    if exhaustive:
-        pycolmap.match_exhaustive(db, device=pycolmap.Device.cpu)
-    else:
-        pairing = pycolmap.SequentialPairingOptions()
-        pairing.overlap = cfg.sequential_overlap
-        pycolmap.match_sequential(db, pairing_options=pairing, device=pycolmap.Device.cpu)
+    db = workdir / "database.db"
+    stats: dict[str, float] = {}
+    t = time.monotonic()
+    extract(db, images, list(names), cal, cfg, progress)
+    stats["extraction_s"] = time.monotonic() - t
+    t = time.monotonic()
+    pairs, how = choose_pairs([seq for seq, _ in photos], priors, cal, cfg)
+    match_pairs(db, [(image_name(a), image_name(b)) for a, b in pairs], cfg, progress, how)
+    stats["matching_s"] = time.monotonic() - t
+    stats["pairs"] = len(pairs)
+    stats["pairs_exhaustive"] = len(photos) * (len(photos) - 1) // 2
+    t = time.monotonic()
     best = None
     used_angle = cfg.init_min_tri_angles_deg[0]
     for angle in cfg.init_min_tri_angles_deg:
         options = pycolmap.IncrementalPipelineOptions()
+        options.num_threads = cfg.num_threads
         options.ba_refine_focal_length = False
         options.ba_refine_principal_point = False
         options.ba_refine_extra_params = False
         options.mapper.init_min_tri_angle = angle
         out = workdir / f"sparse_{angle:g}"
         out.mkdir()
-        progress(f"incremental mapping (initial triangulation angle {angle:g} deg)")
-        recs = pycolmap.incremental_mapping(db, str(images), str(out), options=options)
+        tracker = Tracker(progress, "SfM mapping", len(photos), "photos registered")
+        tracker.note = f"initial triangulation angle {angle:g} deg"
+        tracker.emit(force=True)
+        with tracker.heartbeat():
+            recs = pycolmap.incremental_mapping(
+                str(db), str(images), str(out), options=options,
+                initial_image_pair_callback=lambda: tracker.set(2),
+                next_image_callback=lambda: tracker.advance(1))
         if recs:
             rec = max(recs.values(), key=lambda r: r.num_reg_images())
             if best is None or rec.num_reg_images() > best.num_reg_images():
                 best, used_angle = rec, angle
+            tracker.set(tracker.total, note=f"{rec.num_reg_images()} registered")
             if best.num_reg_images() >= max(2, int(0.8 * len(photos))):
                 break
+        else:
+            tracker.set(tracker.total, note="the mapper could not start")
+    stats["mapping_s"] = time.monotonic() - t
     if best is None or best.num_reg_images() < 2:
         raise SfmError("Structure from Motion registered fewer than two photos: the photos "
                        "do not overlap, or show too little texture")
     result = _extract(best, names, used_angle)
+    result.stats = stats
     result.unregistered = sorted(set(names.values()) - set(result.registered))
     for seq in result.unregistered:
         result.warnings.append(f"photo {seq}: SfM could not register it; its prior pose is kept")
@@ -164,6 +187,97 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
         _check_vertical(result, priors)
     result.seconds = time.monotonic() - start
     return result
+
+
+def extract(db: Path, images: Path, names: list[str], cal: Calibration, cfg: SfmConfig,
+            progress: ProgressFn = lambda s: None) -> None:
+    """SIFT into ``db``, ``num_threads`` photos per call (as fast as one call for all:
+    15.6 vs 15.5 s on drone-3wire's 11 photos), all of them on one camera."""
+    import pycolmap
+
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model, reader.camera_params = _camera(cal)
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = cfg.num_threads
+    extraction.max_image_size = cfg.max_image_size
+    extraction.sift.max_num_features = cfg.max_num_features
+    extraction.sift.first_octave = cfg.first_octave
+    size = min(cfg.max_image_size, max(cal.width, cal.height))
+    tracker = Tracker(progress, "SfM features", len(names), "photos")
+    tracker.note = f"SIFT at {size} px"
+    tracker.emit(force=True)
+    batch = max(1, cfg.num_threads)
+    with tracker.heartbeat():
+        for i in range(0, len(names), batch):
+            pycolmap.extract_features(str(db), str(images), image_names=names[i:i + batch],
+                                      camera_mode=pycolmap.CameraMode.SINGLE,
+                                      reader_options=reader, extraction_options=extraction,
+                                      device=pycolmap.Device.cpu)
+            if i == 0:  # the later calls add their photos to the first call's camera
+                with pycolmap.Database.open(str(db)) as d:
+                    reader.existing_camera_id = d.read_all_cameras()[0].camera_id
+            tracker.advance(len(names[i:i + batch]))
+
+
+def choose_pairs(seqs: list[int], priors: dict[int, CaptureRecord], cal: Calibration,
+                 cfg: SfmConfig) -> tuple[list[tuple[int, int]], str]:
+    """The photo pairs worth matching, and how they were chosen.
+
+    ``spatial``: each photo with its ``spatial_neighbours`` nearest photos by the priors'
+    camera centres whose optical axes differ by less than the camera's diagonal field of
+    view (else they cannot see the same ground), the union of those lists. Every pair
+    (``exhaustive``) when that would not be fewer pairs anyway, or when some photo has
+    no usable prior; ``sequential``: each photo with the next ``sequential_overlap``."""
+    seqs = sorted(seqs)
+    every = [(a, b) for i, a in enumerate(seqs) for b in seqs[i + 1:]]
+    if cfg.matching == "exhaustive":
+        return every, "exhaustive"
+    if cfg.matching == "sequential":
+        return [(a, b) for i, a in enumerate(seqs)
+                for b in seqs[i + 1:i + 1 + cfg.sequential_overlap]], "sequential"
+    placed = [s for s in seqs if s in priors and not priors[s].extra.get("no_fix")]
+    if cfg.matching == "auto" and (len(placed) < len(seqs)
+                                   or len(seqs) <= cfg.spatial_neighbours + 1):
+        return every, "exhaustive"
+    from scipy.spatial.transform import Rotation
+
+    centres = np.array([priors[s].position_enu_m for s in placed], float)
+    axes = Rotation.from_quat([priors[s].q_enu_camera_xyzw for s in placed]).apply([0, 0, 1])
+    half_diag_px = 0.5 * np.hypot(cal.width, cal.height)
+    fov_rad = 2.0 * np.arctan(half_diag_px / max(min(cal.fx, cal.fy), 1e-9))
+    pairs: set[tuple[int, int]] = set()
+    for i in range(len(placed)):
+        dist = np.linalg.norm(centres - centres[i], axis=1)
+        dist[i] = np.inf
+        same_way = np.arccos(np.clip(axes @ axes[i], -1.0, 1.0)) < fov_rad
+        near = [j for j in np.argsort(dist, kind="stable") if same_way[j] and j != i]
+        for j in near[:cfg.spatial_neighbours]:
+            pairs.add((min(placed[i], placed[j]), max(placed[i], placed[j])))
+    return sorted(pairs), "spatial"
+
+
+def match_pairs(db: Path, pairs: list[tuple[str, str]], cfg: SfmConfig,
+                progress: ProgressFn = lambda s: None, how: str = "") -> None:
+    """SIFT matches and two-view geometry of ``pairs`` (image names), a few pairs per
+    pycolmap call (``match_image_pairs`` on a pairs file) so that progress is per pair."""
+    import pycolmap
+
+    options = pycolmap.FeatureMatchingOptions()
+    options.num_threads = cfg.num_threads
+    tracker = Tracker(progress, "SfM matching", len(pairs), "pairs")
+    tracker.note = how
+    tracker.emit(force=True)
+    pairs_file = db.parent / "pairs.txt"
+    step = max(1, cfg.pairs_per_call)
+    with tracker.heartbeat():
+        for i in range(0, len(pairs), step):
+            chunk = pairs[i:i + step]
+            pairs_file.write_text("".join(f"{a} {b}\n" for a, b in chunk))
+            pairing = pycolmap.ImportedPairingOptions()
+            pairing.match_list_path = pairs_file
+            pycolmap.match_image_pairs(str(db), matching_options=options,
+                                       pairing_options=pairing, device=pycolmap.Device.cpu)
+            tracker.advance(len(chunk))
 
 
 def _extract(rec, names: dict[str, int], angle: float) -> SfmResult:

@@ -41,3 +41,71 @@ def test_true_planes_from_true_cameras_despite_stray_points() -> None:
     # under a soft L1 of 3 px the stray runs pushed all three planes 3-6 cm the same way
     assert abs(np.mean(errors)) < 0.015, errors
     assert np.max(np.abs(errors)) < 0.035, errors
+
+
+def _ground_points(seed: int = 0, noise_px: float = 0.3):
+    """drone-3wire's true cameras and 3000 points on the ground and on things above it,
+    observed with ``noise_px`` of noise where a camera sees them: a Problem with points."""
+    from mavlink_helpers import scene_trajectory
+
+    from process.build_problem import point_observations
+    from process.problem import Problem
+    from sim.world_flight import camera_model
+
+    scene, world, traj, _ = scene_trajectory("drone-3wire")
+    cam = camera_model(scene)
+    rng = np.random.default_rng(seed)
+    pts = np.column_stack([rng.uniform(-40, 60, 3000), rng.uniform(-20, 20, 3000),
+                           rng.uniform(0, 12, 3000)])
+    poses = [traj.camera_pose(t) for t in traj.photo_times_s]
+    obs = []
+    for seq, pose in enumerate(poses):
+        uv, front = cam.project(pose, pts)
+        ok = front & cam.in_image(np.nan_to_num(uv, nan=-1e9))
+        for i in np.flatnonzero(ok):
+            obs.append((int(i), seq, uv[i] + rng.normal(0, noise_px, 2)))
+    seqs = list(range(len(poses)))
+    points = point_observations(cam, seqs, pts, obs, max_points=10_000)
+    return Problem(cam, seqs, poses, [], 0, 0.0, np.zeros(0), points)
+
+
+def _energy_points_free(p, state, sigma_px: float) -> float:
+    """The points' squared reprojection error (in sigmas) with every point moved to its
+    own best place for these cameras (Gauss-Newton per point from the re-triangulation)."""
+    from process.point_marginal import point_jacobians
+    from process.problem import retriangulate
+
+    X = retriangulate(p, state)
+    for _ in range(4):
+        r, _, J_X = point_jacobians(p, state, sigma_px, None, X)
+        S = np.zeros((p.points.n_points, 3, 3))
+        g = np.zeros((p.points.n_points, 3))
+        np.add.at(S, p.points.point, np.einsum("mki,mkj->mij", J_X, J_X))
+        np.add.at(g, p.points.point, np.einsum("mki,mk->mi", J_X, r))
+        X = X - np.linalg.solve(S + 1e-12 * np.eye(3), g[:, :, None])[:, :, 0]
+    r, _, _ = point_jacobians(p, state, sigma_px, None, X)
+    return float(np.sum(r ** 2))
+
+
+def test_marginalised_points_match_their_reprojection_error() -> None:
+    """The points' hold on the cameras as a quadratic form in the camera increments must
+    give the same change of their reprojection error as moving the cameras and placing
+    every point anew (at the moves the wires make: millidegrees, millimetres)."""
+    from process.point_marginal import marginal_rows
+    from process.problem import apply_increments, initial_state
+
+    p = _ground_points()
+    sigma = 0.3
+    U = marginal_rows(p, initial_state(p), sigma, robust_scale=None)
+    base = _energy_points_free(p, initial_state(p), sigma)
+    quad0 = float(np.sum(U[:, -1] ** 2))
+    rng = np.random.default_rng(3)
+    for size in (1e-4, 5e-4):
+        inc = np.column_stack([rng.normal(0, size, (p.n_cams, 3)),
+                               rng.normal(0, 10 * size, (p.n_cams, 3))])  # rad, m
+        moved = apply_increments(p, inc[:, :3], inc[:, 3:], 0.0, np.zeros(0))
+        exact = _energy_points_free(p, moved, sigma) - base
+        quad = float(np.sum((U @ np.append(inc.ravel(), 1.0)) ** 2)) - quad0
+        # the moves raise the error by hundreds to thousands of sigma^2 (not noise)
+        assert exact > 100, exact
+        assert abs(quad - exact) < 0.01 * exact, (size, quad, exact)  # measured 0.002-0.06 %
