@@ -386,3 +386,24 @@ def test_ulog_positions_interpolated_at_photo_times(tmp_path):
         # track's bend between fixes: centimetres at this walking pace)
         worse = max(gp["eph"][j - 1], gp["eph"][j])
         assert worse - 1e-9 <= rec.position_sigma_m[0] <= worse + 0.1
+
+
+def test_clock_offset_estimated_from_the_photos_own_positions(tmp_path):
+    """Photos with their own GPS (as the aircraft logged it) but a camera clock 37.4 s
+    behind: the offset that puts the tlog's track on the photos' positions is found."""
+    _need(TLOG)
+    pos, _ = _tlog_samples()
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    times = np.linspace(pos[0, 0] + 20, pos[-1, 0] - 20, 10)
+    for i, t in enumerate(times):
+        lat, lon, alt = (np.interp(t, pos[:, 0], pos[:, k]) for k in (1, 2, 3))
+        exif = exif_bytes(stamp_ns=int((t - 37.4) * 1e9), lat_deg=lat, lon_deg=lon,
+                          alt_m=alt, h_error_m=3.0, focal_mm=4.0, px_per_mm=12.0, width=64,
+                          height=48)
+        (folder / f"P{i:03d}.jpg").write_bytes(with_metadata(_jpeg(seed=i), exif, None))
+    res = import_photos([folder], tmp_path / "f.mcap", ImportOptions(log=TLOG))
+    assert res.placed == 10
+    offset = float(res.clock.split("=")[1].split("s")[0])
+    # the aircraft moves ~20 m/s: 0.1 s is 2 m, well within what the positions tell apart
+    assert offset == pytest.approx(37.4, abs=0.1), res.clock
