@@ -80,6 +80,9 @@ def format_text(s: dict[str, Any]) -> str:
                 f"{rec['last_message_utc']}, lost {rec['cut_bytes']} bytes at the end{lost}")
     else:
         add("  file complete (summary and footer present)")
+    damaged_meta = [n for n in s["metadata_problems"] if n in _TRUSTED_METADATA]
+    if damaged_meta:
+        add(f"  METADATA DAMAGED, not used: {', '.join(damaged_meta)} (see below)")
     ph = s["photos"]
     decoded = "" if ph["decoded_ok"] is None else f", {ph['decoded_ok']} decode"
     add("")

@@ -241,15 +241,20 @@ def read_summary(f: IO[bytes], size: int, end: ScanEnd) -> Summary | None:
     footer_pos = size - len(MAGIC) - _FOOTER_BYTES
     if footer.summary_start == 0:
         return None
-    if not len(MAGIC) < footer.summary_start <= footer_pos:
+    def damaged(start: int, why: str) -> None:
         end.summary_state = "damaged"
+        end.damage.append(Damage(start, size, "summary", f"{why}: not used (the data "
+                                 "section is read on its own)", repaired=True))
+
+    if not len(MAGIC) < footer.summary_start <= footer_pos:
+        damaged(footer_pos, "the footer's summary offset is damaged")
         return None
     f.seek(footer.summary_start)
     body = f.read(footer_pos - footer.summary_start)
     if footer.summary_crc != 0:
         crc = zlib.crc32(tail[: _FOOTER_BYTES - 4], zlib.crc32(body))
         if crc != footer.summary_crc:
-            end.summary_state = "damaged"
+            damaged(footer.summary_start, "the summary section or footer fails the footer's CRC")
             return None
     summary = Summary(footer.summary_start)
     try:
@@ -268,7 +273,7 @@ def read_summary(f: IO[bytes], size: int, end: ScanEnd) -> Summary | None:
             elif isinstance(record, AttachmentIndex):
                 summary.attachment_indexes.append(record)
     except Exception:  # noqa: BLE001  (a CRC-valid summary that does not parse: a writer's bug)
-        end.summary_state = "damaged"
+        damaged(footer.summary_start, "the summary section does not parse")
         return None
     if tail[_FOOTER_BYTES:] != MAGIC:
         end.damage.append(Damage(size - len(MAGIC), size, "magic",
@@ -450,9 +455,6 @@ def scan(path: str, end: ScanEnd) -> Iterator[McapRecord]:
         end.damage.extend(check_start(path, f, size))
         summary = read_summary(f, size, end)
         end.summary = summary
-        if end.summary_state == "damaged":
-            end.damage.append(Damage(size, size, "summary", "the summary section fails its CRC "
-                                     "in the footer: not used", repaired=True))
         known = summary.record_starts() if summary else []
         limit = summary.start if summary else size
         cache: dict[int, _Read] = {}
