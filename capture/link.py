@@ -190,12 +190,17 @@ class VehicleLink(MavlinkWorker):
                            f"{silent:.1f} s")
 
     def _report_jumps(self) -> None:
-        jumps = self.timesync.jumps
-        while self.status.clock_jumps < len(jumps):
-            j = jumps[self.status.clock_jumps]
-            self.status.clock_jumps += 1
+        """One event per jump; several since the last check (a clock that runs at the wrong
+        rate, e.g. a recording replayed too fast) are summed into one event."""
+        new = self.timesync.take_jumps()
+        self.status.clock_jumps += len(new)
+        if len(new) == 1:
             self._on_event("warning", f"clock jump: the autopilot's clock stepped by "
-                           f"{j.step_s:+.3f} s ({j.source}); time sync restarted")
+                           f"{new[0].step_s:+.3f} s ({new[0].source}); time sync restarted")
+        elif new:
+            self._on_event("warning", f"clock jumps: the autopilot's clock stepped "
+                           f"{len(new)} times by {sum(j.step_s for j in new):+.3f} s in all "
+                           f"({new[-1].source}); time sync restarted each time")
 
     def report_losses(self) -> None:
         """One event for the messages lost since the last report, per source."""

@@ -22,9 +22,9 @@ import numpy as np
 # System time trusted as the host's (SYSTEM_TIME fallback): the host's NTP offset is
 # unknown to us; 0.1 s is a generous bound for a host synced once before take-off.
 SYSTEM_TIME_SIGMA_S = 0.1
-# A step of the arrival-time offset counts as a clock jump only when it is far beyond
-# what a link's delay varies by: 10x the median extra delay, and never under 0.5 s
-# (a telemetry radio's queue can hold a few hundred ms on a busy link).
+# A step of the arrival-time offset counts as a clock jump only when it is well beyond
+# what the link's delay has varied by in the window: twice the largest extra delay seen,
+# and never under 0.5 s (a telemetry radio's queue can hold a few hundred ms when busy).
 ARRIVAL_JUMP_MIN_S = 0.5
 
 
@@ -94,10 +94,10 @@ class TimeSync:
         data = np.array(self._arrival, dtype=np.float64)
         excess = data[:, 0] - data[:, 1]
         base = float(np.min(excess))
-        spread = float(np.median(excess - base))
+        widest = float(np.max(excess)) - base
         step = base - (host_ns - boot_ns)  # > 0: the boot clock jumped forward
-        limit = max(ARRIVAL_JUMP_MIN_S, 10 * spread / 1e9) * 1e9
-        if step > limit or -step > limit + float(np.max(excess - base)):
+        limit = max(ARRIVAL_JUMP_MIN_S * 1e9, 2 * widest)
+        if step > limit or -step > limit + widest:
             return step / 1e9
         return None
 
@@ -159,6 +159,12 @@ class TimeSync:
                 raise RuntimeError("no time sync with the autopilot yet")
             a, b, h0 = self._fit
         return int(h0 + (boot_ns - a) / b)
+
+    def take_jumps(self) -> list[ClockJump]:
+        """The jumps found since the last call (and forget them)."""
+        with self._lock:
+            out, self.jumps = self.jumps, []
+        return out
 
     def sigma_s(self) -> float:
         """1-sigma (s) of where an instant lands on the autopilot's timeline.
