@@ -323,3 +323,19 @@ def test_zeroed_sectors_lose_only_the_chunks_they_touch(tmp_path: Path, whole, c
         touched = {s for s, (a, b) in chunks.items() if a < start + 4096 and start < b}
         assert all(v == photos[s] for s, v in got.items())
         assert set(photos) - touched <= set(got), f"sector at {start}"
+
+
+@pytest.mark.parametrize("byte", [0, 1, 12])  # record type, length, inside the name
+def test_unparseable_origin_record_in_a_cut_log_is_not_taken_as_missing(tmp_path: Path, whole,
+                                                                        byte: int) -> None:
+    """No summary to name it: the record that cannot be parsed may have been the origin,
+    so the origin is not trusted as absent either."""
+    path, _, chunks = whole
+    a, _ = metadata_ranges(path)[contract.META_ORIGIN]
+    data = flipped(path.read_bytes()[: chunks[4][0]], (a + byte) * 8 + 6)
+    bad = tmp_path / "origin_cut.mcap"
+    bad.write_bytes(data)
+    log = FlightLog.open(bad)
+    with pytest.raises(DamagedMetadataError, match="origin"):
+        _ = log.origin
+    assert log.camera_mount == MOUNT

@@ -230,7 +230,7 @@ class FlightLog:
             if d.repaired:
                 continue
             names = [n for off, n in index.items() if d.start <= off < d.end]
-            if not names and d.what == "metadata":
+            if not names and d.what in ("metadata", "record"):  # "record": its type was hit
                 names = [f"metadata at byte {d.start}"]
             for n in names:
                 if n not in self.metadata or n in self.metadata_problems:
