@@ -74,6 +74,10 @@ def format_text(s: dict[str, Any]) -> str:
             for d in rec["damage"][:10]:
                 state = "read around" if d["repaired"] else f"{d['lost_bytes']} bytes skipped"
                 add(f"    {d['what']} at byte {d['start_byte']}: {d['detail']} ({state})")
+            if len(rec["damage"]) > 10:
+                add(f"    ... and {len(rec['damage']) - 10} more")
+            add("    (bytes changed on the storage after they were written: copy the file "
+                "again from the vehicle if you can, and check the card)")
         if rec["cut"]:
             reason = "the file ends before its footer" if rec["damaged"] else rec["reason"]
             add(f"  CUT AND RECOVERED: {reason}; kept every complete message up to "
