@@ -397,3 +397,46 @@ def test_interval_faster_than_the_camera_counts_missed_slots(tmp_path: Path) -> 
     span_s = (max(stamps) - min(stamps)) / 1e9
     assert abs(slots - span_s / 0.005) < 0.05 * span_s / 0.005 + 5
     assert any("trigger slot(s) missed" in e.data.message for e in log.events)
+
+
+@pytest.mark.slow
+def test_writer_dying_mid_flight_stops_capture_and_says_so(tmp_path: Path) -> None:
+    """The disk fails under the writer (ENOSPC on its stream after 5 photos, as a disk
+    filled by someone else does): triggering stops, STATUSTEXT, the failure is kept for
+    the exit code, every photo announced as taken is in the file, the rest result 0."""
+    gcs_box: list[GroundStation] = []
+
+    def inject(port, ap, link, session) -> None:
+        gcs = GroundStation(port).__enter__()
+        gcs_box.append(gcs)
+
+        def fail_later() -> None:
+            while session.stats.photos < 5:
+                time.sleep(0.01)
+            stream = session.writer._stream
+
+            def enospc(data: bytes) -> int:
+                raise OSError(28, "No space left on device")
+
+            stream.write = enospc
+
+        threading.Thread(target=fail_later, daemon=True).start()
+
+    try:
+        session, log, _ap = run_session(tmp_path, 20.0, setup=inject,
+                                        trigger=Trigger("interval", 0.1))
+        time.sleep(0.3)
+    finally:
+        for g in gcs_box:
+            g.__exit__()
+    gcs = gcs_box[0]
+    assert session.failure is not None and "writer stopped" in session.failure
+    assert any("triggering stopped" in t and "writer stopped" in t for t in gcs.statustext)
+    announced = gcs.announced()
+    assert len(announced) >= 5
+    assert_announced_on_disk(announced, tmp_path / "flight.mcap")
+    failed = [m for _, m in gcs.captured if m.capture_result == 0]
+    assert failed and min(m.image_index for m in failed) > max(m.image_index for m in announced)
+    assert session.stats.photos == len(announced)
+    # it stopped at once: not 20 s of photos
+    assert session._seq < 5 + 20
