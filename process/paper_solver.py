@@ -20,6 +20,7 @@ import numpy as np
 from .catenary import Catenary
 from .fast_solver import Solution, initial_catenary
 from .problem import Problem, apply_increments, eps_p, eps_w
+from .progress import ProgressFn, Tracker
 
 
 @dataclass(frozen=True)
@@ -32,7 +33,8 @@ class PaperConfig:
     step_m: float = 0.05  # of the camera centres and plane offsets (scaled by depth)
 
 
-def solve_paper(p: Problem, cfg: PaperConfig = PaperConfig()) -> Solution:
+def solve_paper(p: Problem, cfg: PaperConfig = PaperConfig(),
+                progress: ProgressFn = lambda s: None) -> Solution:
     import nlopt
 
     start = time.monotonic()
@@ -42,6 +44,8 @@ def solve_paper(p: Problem, cfg: PaperConfig = PaperConfig()) -> Solution:
     state0 = apply_increments(p, np.zeros((C, 3)), np.zeros((C, 3)), p.phi0, p.offsets0)
     eps_s = eps_p(p, state0)
     evals = 0
+    tracker = Tracker(progress, "optimisation (NEWUOA)", cfg.max_evaluations, "evaluations")
+    best = [np.inf]
 
     def unpack(x: np.ndarray):
         inc = x[:6 * C].reshape(C, 6)
@@ -55,7 +59,10 @@ def solve_paper(p: Problem, cfg: PaperConfig = PaperConfig()) -> Solution:
         nonlocal evals
         evals += 1
         state = unpack(x)
-        return eps_w(p, state) + cfg.lam * abs(eps_s - eps_p(p, state))
+        value = eps_w(p, state) + cfg.lam * abs(eps_s - eps_p(p, state))
+        best[0] = min(best[0], value)
+        tracker.advance(1, note=f"objective {best[0]:.3f}")
+        return value
 
     x0 = np.concatenate([np.zeros(6 * C), n0, -np.asarray(p.offsets0, float)])
     depth = float(np.mean(np.abs(np.asarray(p.offsets0)[:, None] - state0.c @ state0.normal))) or 10.0
@@ -73,6 +80,7 @@ def solve_paper(p: Problem, cfg: PaperConfig = PaperConfig()) -> Solution:
     except nlopt.RoundoffLimited:
         x, message = opt.last_optimum_x() if hasattr(opt, "last_optimum_x") else x0, \
             "nlopt: roundoff limited"
+    tracker.finish(note=message)
     state = unpack(np.asarray(x))
     cats: list[Catenary] = [initial_catenary(p, state, i) for i in range(len(p.tracks))]
     return Solution(state, cats, evals, time.monotonic() - start, "LN_NEWUOA", cfg.lam, message)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -14,6 +13,7 @@ from capture.errors import WirescanError
 from .georef import Heights
 from .importer.import_cmd import add_import_options, flight_log_for
 from .outputs import OutputOptions, assess, check_output_options, reconstruction_json, write_outputs
+from .progress import TerminalProgress
 from .reconstruct import SOLVERS, ProcessConfig, reconstruct
 from .report import write_failure_report, write_report
 from .run_record import RunRecord
@@ -81,11 +81,8 @@ def run(args: argparse.Namespace) -> int:
                          clearance_min_m=args.clearance_min, ground_las=args.ground,
                          report_assets=args.report_assets, mcap=args.mcap)
     check_output_options(opts)  # a wrong --crs or a missing geoid: before the long run
-    start = time.monotonic()
-
-    def progress(text: str) -> None:
-        print(f"[{time.monotonic() - start:6.1f} s] {text}", file=sys.stderr, flush=True)
-
+    # per photo / per pair with the time left: a bar on a terminal, lines in a log file
+    progress = TerminalProgress(sys.stderr).watch()
     record = RunRecord(str(args.log))
     try:
         args.log = flight_log_for(args, out, progress)  # a photo folder: imported first
@@ -101,6 +98,8 @@ def run(args: argparse.Namespace) -> int:
             report = write_failure_report(out, record, exc, cfg, args.report_assets)
             print(f"report: {report}", file=sys.stderr)
         raise
+    finally:
+        progress.close()
     for w in data["wires"]:
         c = w["catenary"]
         sag = f"sag {c['sag_m']:.2f} m, lowest {min(p[2] for p in w['points_enu_m']):.2f} m" \

@@ -107,6 +107,13 @@ class Tracker:
     def set(self, done: float, note: str | None = None) -> None:
         self.advance(done - self.done, note)
 
+    def finish(self, note: str | None = None) -> None:
+        """The stage ended before its total (an optimiser converged, photos skipped)."""
+        self.total = self.done
+        if note is not None:
+            self.note = note
+        self.emit(force=True)
+
     @contextmanager
     def heartbeat(self, every_s: float = HEARTBEAT_S) -> Iterator[Tracker]:
         """Report every ``every_s`` seconds while the block runs (a pycolmap call that
@@ -141,18 +148,57 @@ def stage(progress: ProgressFn, name: str, every_s: float = HEARTBEAT_S
 class TerminalProgress:
     """The CLI's renderer: a bar redrawn in place on a terminal, plain lines (at most one
     per stage every ``line_interval_s``, and each stage's last) when the output is a
-    file or a pipe. Messages (plain ``str``) are printed as lines either way."""
+    file or a pipe. Messages (plain ``str``) are printed as lines either way.
+
+    As a context manager it also watches for silence: a stage that reports nothing for
+    ``silence_s`` (a step that cannot count, in code that has no tracker) gets a line
+    saying what is still running and for how long."""
 
     def __init__(self, stream: TextIO = sys.stderr, tty: bool | None = None,
                  clock: Callable[[], float] = time.monotonic, line_interval_s: float = 5.0,
-                 width: int = 24) -> None:
+                 silence_s: float = HEARTBEAT_S, width: int = 24) -> None:
         self.stream, self.clock = stream, clock
         self.tty = stream.isatty() if tty is None else tty
         self.start = clock()
-        self.line_interval_s, self.width = line_interval_s, width
+        self.line_interval_s, self.silence_s, self.width = line_interval_s, silence_s, width
         self._bar_shown = False
         self._last_line: dict[str, float] = {}
+        self._last_output = self.start
+        self._last_text = ""
         self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._watch: threading.Thread | None = None
+
+    def __enter__(self) -> TerminalProgress:
+        return self.watch()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def watch(self) -> TerminalProgress:
+        """Start watching for silence (:meth:`close` stops it)."""
+        if self._watch is None:
+            self._watch = threading.Thread(target=self._watchdog, name="progress-watchdog",
+                                           daemon=True)
+            self._watch.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._watch is not None:
+            self._watch.join()
+        with self._lock:
+            if self._bar_shown:
+                self.stream.write("\n")
+                self._bar_shown = False
+
+    def _watchdog(self) -> None:
+        while not self._stop.wait(min(1.0, self.silence_s)):
+            with self._lock:
+                quiet = self.clock() - self._last_output
+                if quiet >= self.silence_s and self._last_text:
+                    self._line(f"... still running: {self._last_text} "
+                               f"(nothing new for {quiet:.0f} s)", remember=False)
 
     def _stamp(self) -> str:
         return f"[{self.clock() - self.start:6.1f} s]"
@@ -162,22 +208,27 @@ class TerminalProgress:
             if isinstance(item, Update):
                 self._update(item)
             else:
-                self._clear()
-                print(f"{self._stamp()} {item}", file=self.stream, flush=True)
+                self._line(str(item))
 
-    def _clear(self) -> None:
-        if self._bar_shown:
-            self.stream.write("\r\x1b[2K")
+    def _line(self, text: str, remember: bool = True) -> None:
+        if self._bar_shown:  # keep the bar's last state on its own line
+            self.stream.write("\n")
             self._bar_shown = False
+        print(f"{self._stamp()} {text}", file=self.stream, flush=True)
+        self._last_output = self.clock()
+        if remember:
+            self._last_text = text
 
     def _update(self, u: Update) -> None:
         finished = u.done >= u.total
+        self._last_text = str(u)
         if self.tty:
             filled = int(round(self.width * u.fraction))
             bar = "#" * filled + "-" * (self.width - filled)
             self.stream.write(f"\r\x1b[2K{self._stamp()} [{bar}] {u}")
             self.stream.flush()
             self._bar_shown = True
+            self._last_output = self.clock()
             if finished:
                 self.stream.write("\n")
                 self._bar_shown = False
@@ -186,4 +237,4 @@ class TerminalProgress:
         last = self._last_line.get(u.stage)
         if finished or last is None or now - last >= self.line_interval_s:
             self._last_line[u.stage] = now
-            print(f"{self._stamp()} {u}", file=self.stream, flush=True)
+            self._line(str(u))

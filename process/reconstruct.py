@@ -23,6 +23,7 @@ from .camera_model import CameraModel, Pose
 from .fast_solver import FastConfig, Solution, solve_fast
 from .paper_solver import PaperConfig, solve_paper
 from .prior_points import triangulate_from_priors
+from .progress import Tracker
 from .problem import Problem, Track, eps_p, eps_w, initial_state
 from .run_record import RunRecord, sfm_summary
 from .segment import SegmentConfig, segment
@@ -124,6 +125,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     jpegs: list[tuple[int, bytes]] = []
     priors: dict[int, Pose] = {}
     records = {}
+    seg_progress = Tracker(progress, "segmentation", n_total, "photos")
     for i, photo in enumerate(log.iter_photos()):
         try:
             image = photo.decode()
@@ -145,8 +147,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
             warnings.append(f"photo {photo.seq}: no pose prior in the log")
         if not wires.wires:
             warnings.append(f"photo {photo.seq}: no wire found")
-        progress(f"segmentation {i + 1}/{n_total}: photo {photo.seq}, "
-                 f"{len(wires.wires)} wire(s)")
+        seg_progress.advance(1, note=f"photo {photo.seq}: {len(wires.wires)} wire(s)")
     seconds["segmentation"] = time.monotonic() - t
     if not any(w.wires for w in segs.values()):
         raise ProcessError(f"{log_path}: no wire found in any of the {n_total} photos")
@@ -156,6 +157,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     points_enu = None
     observations: list = []
     eps_sfm = None
+    sfm_stats: dict = {}  # pairs matched, seconds of extraction, matching, mapping
     try:
         sfm = run_sfm(jpegs, cal, records, workdir / "sfm", cfg.sfm, progress=progress)
         warnings += sfm.warnings
@@ -165,6 +167,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
                 poses[seq] = priors[seq]
         points_enu, observations = sfm.points_enu, sfm.observations
         eps_sfm = sfm.mean_reprojection_px
+        sfm_stats = sfm.stats
         rr.sfm = sfm_summary(sfm, [p.seq for p in log.photos], warnings)
         progress(f"SfM: {len(sfm.registered)}/{len(jpegs)} photos registered, "
                  f"{len(points_enu)} points, {eps_sfm:.2f} px")
@@ -183,6 +186,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     seconds["sfm"] = time.monotonic() - t
 
     # 3. which curve is which wire
+    progress("association: which curve is which wire, checked in 3D")
     t = time.monotonic()
     curves = [c for c in sample_curves(segs, camera, cfg.association) if c.seq in poses]
     doubt = 0.0 if eps_sfm is not None else _prior_doubt_px(records, camera)
@@ -212,7 +216,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
                                              and eps_sfm is not None)
     progress(f"optimisation ({cfg.solver}): eps_W {e_w0:.2f}, eps_P {e_p0:.2f} px")
     if cfg.solver == "paper":
-        sol = solve_paper(problem, cfg.paper)
+        sol = solve_paper(problem, cfg.paper, progress=progress)
     else:
         sol = solve_fast(problem, replace(cfg.fast, refine_cameras=refine), eps_s=e_p0)
     e_w1, e_p1 = eps_w(problem, sol.state), eps_p(problem, sol.state)
@@ -236,7 +240,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
                "eps_W_final": e_w1, "lambda": sol.lambda_, "optimizer": sol.optimizer,
                "evaluations": sol.evaluations, "solver": cfg.solver,
                "cameras_refined": bool(refine or cfg.solver == "paper"),
-               "seconds": {k: round(v, 2) for k, v in seconds.items()}}
+               "seconds": {k: round(v, 2) for k, v in seconds.items()}, "sfm": sfm_stats}
     return Reconstruction(str(log_path), camera, log.origin, n_total, segs, priors,
                           problem, sol, wires, metrics, warnings, cfg, points_enu)
 
