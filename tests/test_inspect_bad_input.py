@@ -44,7 +44,8 @@ def write_photos(path: Path, photos: list[bytes], fmt: str = "jpeg") -> None:
 
 
 def foreign_log(path: Path, *, flight=FLIGHT, origin=None, image_encoding="json",
-                images: list = (), calibration: bytes | None = None) -> None:
+                images: list = (), calibration: bytes | None = None,
+                calibration_json: dict | None = None) -> None:
     """A log by a minimal writer of someone else: plain mcap, any encoding."""
     with open(path, "wb") as f:
         w = Writer(f)
@@ -55,12 +56,16 @@ def foreign_log(path: Path, *, flight=FLIGHT, origin=None, image_encoding="json"
         cal_schema = w.register_schema(
             "foxglove.CameraCalibration", "protobuf",
             build_file_descriptor_set(CameraCalibration).SerializeToString())
-        cal_ch = w.register_channel("/camera/calibration", "protobuf", cal_schema)
+        cal_ch = w.register_channel("/camera/calibration",
+                                    "protobuf" if calibration_json is None else "json",
+                                    cal_schema)
         msg = CameraCalibration(width=80, height=60, distortion_model="plumb_bob",
                                 D=[0, 0, 0, 0, 0], K=[70, 0, 40, 0, 70, 30, 0, 0, 1],
                                 frame_id="camera")
-        w.add_message(cal_ch, log_time=T0_NS, publish_time=T0_NS,
-                      data=msg.SerializeToString() if calibration is None else calibration)
+        data = msg.SerializeToString() if calibration is None else calibration
+        if calibration_json is not None:
+            data = json.dumps(calibration_json).encode()
+        w.add_message(cal_ch, log_time=T0_NS, publish_time=T0_NS, data=data)
         img_schema = w.register_schema("foxglove.CompressedImage", "jsonschema", b"{}")
         img_ch = w.register_channel("/camera/image", image_encoding, img_schema)
         for seq, payload in enumerate(images):
@@ -111,6 +116,17 @@ def test_json_encoded_image_topic_reads(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     assert "Photos: 2 (seq 0..1), 0 with pose prior, 2 decode" in result.stdout
     assert "json-encoded (the contract says protobuf)" in result.stdout
+
+
+def test_json_calibration_reads(tmp_path: Path) -> None:
+    path = tmp_path / "json_cal.mcap"
+    cal = {"timestamp": {"sec": 1, "nsec": 0}, "frame_id": "camera", "width": 80, "height": 60,
+           "distortion_model": "plumb_bob", "D": [0, 0, 0, 0, 0],
+           "K": [70, 0, 40, 0, 70, 30, 0, 0, 1]}
+    foreign_log(path, images=[json_image(small_jpeg(), 0)], calibration_json=cal)
+    result = run_cli("inspect", str(path))
+    assert result.returncode == 0, result.stderr
+    assert "Calibration: 80x60 fx 70.0" in result.stdout and "1 decode" in result.stdout
 
 
 def test_json_image_topic_with_nonsense_is_reported(tmp_path: Path) -> None:

@@ -63,7 +63,19 @@ def calibration_message(cal: Calibration, stamp: int) -> CameraCalibration:
     )
 
 
-def calibration_from_message(msg: CameraCalibration) -> Calibration:
+def calibration_from_message(msg: CameraCalibration | dict[str, Any]) -> Calibration:
+    """From the protobuf message, or from Foxglove's JSON form of it (a dict)."""
+    if isinstance(msg, dict):
+        ts = msg.get("timestamp") or {}
+        return Calibration(
+            width=int(msg["width"]),
+            height=int(msg["height"]),
+            K=tuple(float(v) for v in msg["K"]),
+            D=tuple(float(v) for v in msg.get("D", ())),
+            distortion_model=str(msg.get("distortion_model", "")),
+            frame_id=str(msg.get("frame_id", "")),
+            stamp_ns=int(ts.get("sec", 0)) * 1_000_000_000 + int(ts.get("nsec", 0)),
+        )
     return Calibration(
         width=int(msg.width),
         height=int(msg.height),
