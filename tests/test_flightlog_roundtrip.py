@@ -29,7 +29,8 @@ def test_every_topic_round_trips(full_log: Path) -> None:
     log = FlightLog.open(full_log)
     counts = {t: info.count for t, info in log.topics.items()}
     assert counts == {
-        contract.TOPIC_CALIBRATION: 1 + 3, contract.TOPIC_IMAGE: 3,  # a copy in each photo chunk contract.TOPIC_CAPTURE: 3,
+        # the calibration: once at the start, and a copy in each photo's chunk
+        contract.TOPIC_CALIBRATION: 1 + 3, contract.TOPIC_IMAGE: 3, contract.TOPIC_CAPTURE: 3,
         contract.TOPIC_CAMERA_POSE: 3, contract.TOPIC_FIX: 3, contract.TOPIC_VEHICLE_POSE: 30,
         "/mavlink/ATTITUDE": 30, contract.TOPIC_EVENT: 1,
         # body -> camera once, enu -> body with each vehicle pose and each photo
