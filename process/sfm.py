@@ -225,7 +225,8 @@ def choose_pairs(seqs: list[int], priors: dict[int, CaptureRecord], cal: Calibra
 
     ``spatial``: each photo with its ``spatial_neighbours`` nearest photos by the priors'
     camera centres whose optical axes differ by less than the camera's diagonal field of
-    view (else they cannot see the same ground), the union of those lists. Every pair
+    view (else they cannot see the same ground), none farther than the flight's typical
+    distance to that many neighbours; the union of those lists. Every pair
     (``exhaustive``) when that would not be fewer pairs anyway, or when some photo has
     no usable prior; ``sequential``: each photo with the next ``sequential_overlap``."""
     seqs = sorted(seqs)
@@ -245,13 +246,18 @@ def choose_pairs(seqs: list[int], priors: dict[int, CaptureRecord], cal: Calibra
     axes = Rotation.from_quat([priors[s].q_enu_camera_xyzw for s in placed]).apply([0, 0, 1])
     half_diag_px = 0.5 * np.hypot(cal.width, cal.height)
     fov_rad = 2.0 * np.arctan(half_diag_px / max(min(cal.fx, cal.fy), 1e-9))
+    dist = np.linalg.norm(centres[:, None] - centres[None], axis=2)
+    np.fill_diagonal(dist, np.inf)
+    same_way = np.arccos(np.clip(axes @ axes.T, -1.0, 1.0)) < fov_rad
+    k = min(cfg.spatial_neighbours, len(placed) - 1)
+    # no farther than a photo's k-th neighbour typically is (a quarter more for uneven
+    # spacing and GNSS noise): the ends of a pass take no pairs from twice as far
+    reach_m = 1.25 * float(np.median(np.sort(dist, axis=1)[:, k - 1]))
     pairs: set[tuple[int, int]] = set()
     for i in range(len(placed)):
-        dist = np.linalg.norm(centres - centres[i], axis=1)
-        dist[i] = np.inf
-        same_way = np.arccos(np.clip(axes @ axes[i], -1.0, 1.0)) < fov_rad
-        near = [j for j in np.argsort(dist, kind="stable") if same_way[j] and j != i]
-        for j in near[:cfg.spatial_neighbours]:
+        near = [j for j in np.argsort(dist[i], kind="stable")
+                if same_way[i, j] and dist[i, j] <= reach_m]
+        for j in near[:k]:
             pairs.add((min(placed[i], placed[j]), max(placed[i], placed[j])))
     return sorted(pairs), "spatial"
 

@@ -1,0 +1,198 @@
+"""Where the time of `wirescan process` goes, per stage, and how it grows.
+
+    python bench/speed.py [--cases handheld-3000:7,handheld-6000:7,drone-3wire:11,corridor:30,corridor:60]
+                          [--random 1,2,3] [--cache DIR]
+
+A case is ``SCENE:PHOTOS[:MATCHING]``: ``handheld-3000`` and ``handheld-6000`` are the
+paper's setting (handheld-6wire) at 3000x2000 and at its own 6000x4000 px,
+``drone-3wire`` the built-in drone pass, ``corridor`` the built-in 3-span corridor
+lengthened (spans repeated, photos every 12 m) to PHOTOS photos; MATCHING
+(``auto`` by default, or ``exhaustive``) sets the SfM pairs. ``--random SEEDS`` adds
+flights of the randomised family (``sim world --random SEED``) with their own photo
+counts. Simulated logs are kept in ``--cache`` (rendering a 60-photo corridor takes
+minutes), so a second run measures the processing only.
+
+Per case, one row: seconds of each stage (wall clock), the process's CPU seconds,
+SfM pairs against the exhaustive count, photos registered, solver evaluations, and
+the wires against the simulator's truth. Then, for every scene run at two photo
+counts, how each stage grew against the photos. On a machine shared with other jobs
+the wall clock is inflated by the load: the CPU seconds (all threads) and the ratios
+between rows of one run are what to read.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from process.outputs import reconstruction_json
+from process.reconstruct import ProcessConfig, ProcessError, reconstruct
+from process.sfm import SfmConfig
+from sim.scene import builtin_scenes, load_scene
+from sim.score import score
+from sim.world_flight import simulate_world_flight
+
+CASES = "handheld-3000:7,handheld-6000:7,drone-3wire:11,corridor:30,corridor:60"
+SPACING_M = 12.0  # the built-in corridor's photo spacing
+
+
+def scene_file(name: str, photos: int, cache: Path) -> Path | str:
+    """The scene of a case, written as a JSON scene file when it is derived."""
+    if name == "drone-3wire":
+        return name
+    if name.startswith("handheld-"):
+        data = tomllib.loads(builtin_scenes()["handheld-6wire"].read_text())
+        width = int(name.split("-")[1])
+        scale = width / data["camera"]["width"]
+        data["camera"].update(width=width, height=round(data["camera"]["height"] * scale),
+                              focal_px=data["camera"]["focal_px"] * scale)
+    elif name == "corridor":
+        data = tomllib.loads(builtin_scenes()["corridor"].read_text())
+        sv = data["survey"]
+        sv["along_end_m"] = sv["along_start_m"] + (photos - 1) * SPACING_M + 1.0
+        sv["photo_spacing_m"] = SPACING_M
+        base, spans = list(data["line"]["span_lengths_m"]), []
+        while sum(spans) < sv["along_end_m"] + 10.0:
+            spans.append(base[len(spans) % len(base)])
+        data["line"]["span_lengths_m"] = spans
+        data["description"] = f"the built-in corridor lengthened to {photos} photos"
+    else:
+        raise SystemExit(f"unknown case scene {name!r}")
+    data["name"] = f"{name}-{photos}"
+    path = cache / f"{name}-{photos}.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+def simulated(case: str, cache: Path) -> tuple[Path, Path, float]:
+    """(flight.mcap, truth.json, render seconds or 0 when cached) of a case."""
+    if case.startswith("random-"):
+        seed = int(case.split("-")[1])
+        out = cache / case
+        if not (out / "truth.json").exists():
+            from sim.random_scene import random_scene
+
+            t = time.monotonic()
+            simulate_world_flight(random_scene(seed), out, progress=lambda s: None)
+            return out / "flight.mcap", out / "truth.json", time.monotonic() - t
+        return out / "flight.mcap", out / "truth.json", 0.0
+    name, photos = case.split(":")[:2]
+    out = cache / f"{name}-{photos}"
+    if (out / "truth.json").exists():
+        return out / "flight.mcap", out / "truth.json", 0.0
+    t = time.monotonic()
+    scene = scene_file(name, int(photos), cache)
+    simulate_world_flight(load_scene(scene), out, progress=lambda s: None)
+    return out / "flight.mcap", out / "truth.json", time.monotonic() - t
+
+
+def run_case(case: str, cache: Path) -> dict:
+    log, truth_path, t_render = simulated(case, cache)
+    matching = case.split(":")[2] if case.count(":") == 2 else "auto"
+    cfg = ProcessConfig(sfm=SfmConfig(matching=matching))
+    from capture.flightlog import FlightLog
+
+    fl = FlightLog.open(log)
+    cal = fl.calibration
+    row = {"case": case, "photos": len(fl.photos), "mp": cal.width * cal.height / 1e6,
+           "render_s": t_render}
+    work = cache / "work" / case.replace(":", "-")
+    cpu0, t0 = time.process_time(), time.monotonic()
+    try:
+        rec = reconstruct(log, work, cfg, progress=lambda s: None)
+    except ProcessError as exc:
+        row.update(error=str(exc), wall_s=time.monotonic() - t0,
+                   cpu_s=time.process_time() - cpu0)
+        return row
+    row.update(wall_s=time.monotonic() - t0, cpu_s=time.process_time() - cpu0)
+    m = rec.metrics
+    row.update({k: m["seconds"].get(k, 0.0) for k in ("segmentation", "sfm", "association",
+                                                       "optimization", "total")})
+    row.update(m.get("sfm", {}))
+    row["evaluations"] = m["evaluations"]
+    row["solver_s"] = rec.solution.seconds if rec.solution else 0.0
+    row["registered"] = rec.problem.n_cams if rec.problem else 0
+    s = score(reconstruction_json(rec), json.loads(truth_path.read_text()))
+    med = [w.median_m for w in s.wires if w.rec_id is not None]
+    row.update(found=s.found, wires=len(s.wires), extra=s.extra_wires,
+               median_m=float(np.median(med)) if med else None)
+    row["unregistered"] = sum("SfM could not register" in w for w in rec.warnings)
+    return row
+
+
+def _f(v, fmt: str = "{:.1f}") -> str:
+    return "-" if v is None else fmt.format(v)
+
+
+HEADER = (f"{'case':24s} {'ph':>3s} {'MP':>4s} | {'seg':>6s} {'sift':>6s} {'match':>6s} "
+          f"{'pairs':>10s} {'map':>6s} {'reg':>5s} {'assoc':>6s} {'optim':>6s} {'evals':>5s} | "
+          f"{'total':>6s} {'cpu':>6s} | {'wires':>7s} {'med_m':>5s}")
+
+
+def line(r: dict) -> str:
+    if "error" in r:
+        return f"{r['case']:24s} {r['photos']:3d} {r['mp']:4.1f} | failed: {r['error']}"
+    pairs = f"{int(r.get('pairs', 0))}/{int(r.get('pairs_exhaustive', 0))}"
+    return (f"{r['case']:24s} {r['photos']:3d} {r['mp']:4.1f} | {r['segmentation']:6.1f} "
+            f"{_f(r.get('extraction_s')):>6s} {_f(r.get('matching_s')):>6s} {pairs:>10s} "
+            f"{_f(r.get('mapping_s')):>6s} {r['photos'] - r['unregistered']:>2d}/{r['photos']:<2d} "
+            f"{r['association']:6.1f} {r['optimization']:6.1f} {r['evaluations']:5d} | "
+            f"{r['total']:6.1f} {r['cpu_s']:6.1f} | {r['found']:>2d}/{r['wires']:<2d}+{r['extra']:<2d} "
+            f"{_f(r['median_m'], '{:.3f}'):>5s}")
+
+
+def growth(rows: list[dict]) -> list[str]:
+    """Each stage's seconds at the larger photo count over the smaller, per scene."""
+    out = []
+    by_scene: dict[str, list[dict]] = {}
+    for r in rows:
+        if "error" not in r and not r["case"].startswith("random"):
+            key = r["case"].split(":")[0] + ":" + (r["case"].split(":") + ["auto"])[2]
+            by_scene.setdefault(key, []).append(r)
+    for key, rs in by_scene.items():
+        rs.sort(key=lambda r: r["photos"])
+        for a, b in zip(rs, rs[1:]):
+            stages = ["segmentation", "extraction_s", "matching_s", "mapping_s", "association",
+                      "optimization", "total", "cpu_s"]
+            ratios = " ".join(f"{s.replace('_s', '')} {b.get(s, 0) / max(a.get(s, 0), 1e-9):.2f}"
+                              for s in stages)
+            out.append(f"{key:18s} photos {a['photos']} -> {b['photos']} "
+                       f"(x{b['photos'] / a['photos']:.2f}): {ratios}; pairs "
+                       f"{int(a.get('pairs', 0))} -> {int(b.get('pairs', 0))}")
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--cases", default=CASES)
+    ap.add_argument("--random", default="", help="seeds of the randomised family, e.g. 1,2,3")
+    ap.add_argument("--cache", type=Path, default=Path("/tmp/wirescan-speed"))
+    args = ap.parse_args()
+    args.cache.mkdir(parents=True, exist_ok=True)
+    cases = [c for c in args.cases.split(",") if c]
+    cases += [f"random-{s}" for s in args.random.split(",") if s]
+    print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at the start",
+          flush=True)
+    print(HEADER, flush=True)
+    rows = []
+    for case in cases:
+        r = run_case(case, args.cache)
+        rows.append(r)
+        print(line(r), flush=True)
+    print(f"load average {os.getloadavg()[0]:.1f} at the end")
+    print("\nGrowth with the photos (stage seconds at the larger count / at the smaller)")
+    print("\n".join(growth(rows)))
+    print("\n" + json.dumps(rows, default=float))
+
+
+if __name__ == "__main__":
+    main()
