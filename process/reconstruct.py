@@ -104,7 +104,9 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     rr.seconds, rr.warnings = seconds, warnings
     log = FlightLog.open(log_path)
     if log.recovery is not None:
-        warnings.append(f"the log was cut ({log.recovery.reason}); processed what it holds")
+        lost = log.recovery.photos_lost
+        warnings.append(f"the log was {log.recovery.kind} ({log.recovery.reason}); processed "
+                        "what it holds" + (f", {lost} photo(s) lost" if lost else ""))
     warnings += log.warnings
     if not log.calibrations:
         raise ProcessError(f"{log_path}: no camera calibration in the log")
