@@ -1,12 +1,16 @@
 """Reconstruction accuracy and speed on the built-in scenes, both solvers side by side.
 
-    python bench/reconstruction.py [--scenes drone-3wire,handheld-6wire] [--paper-evals 3000]
+    python bench/reconstruction.py [--scenes drone-3wire,handheld-6wire] [--paper-evals 20000]
+                                   [--paper-seconds 600]
 
 Per scene: simulate (``sim world``), process with the default solver, score
 against the truth (wires found vs true, median and 95th-percentile 3D
 distance, completeness, sag error, plane depth error, camera error vs prior
 error), then run the paper's NEWUOA solver on the same problem and compare
-(evaluations, seconds, final eps_W and eps_P). Prints tables.
+(evaluations, seconds, final eps_W and eps_P). NEWUOA runs to convergence
+(relative tolerance 1e-7 on its objective) or to the stated cap of evaluations or
+seconds, and says which: the ratio of seconds is read at its eps at that point.
+Prints tables.
 """
 
 from __future__ import annotations
@@ -42,7 +46,8 @@ def _f(v, fmt="{:.3f}"):
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--scenes", default=SCENES)
-    ap.add_argument("--paper-evals", type=int, default=3000)
+    ap.add_argument("--paper-evals", type=int, default=PaperConfig().max_evaluations)
+    ap.add_argument("--paper-seconds", type=float, default=PaperConfig().max_seconds)
     args = ap.parse_args()
     acc, speed, solvers = [], [], []
     for name in args.scenes.split(","):
@@ -79,7 +84,11 @@ def main() -> None:
                          f"{sec['association']:7.1f} {sec['optimization']:7.1f} "
                          f"{sec['total']:7.1f}")
             p = rec.problem
-            sol = solve_paper(p, PaperConfig(max_evaluations=args.paper_evals))
+            sol = solve_paper(p, PaperConfig(max_evaluations=args.paper_evals,
+                                             max_seconds=args.paper_seconds))
+            code = sol.message.split()[-1]
+            stop = {"3": "converged", "4": "converged", "5": "eval cap",
+                    "6": "time cap"}.get(code, sol.message)
             fw, fp = rec.metrics["eps_W_final"], rec.metrics["eps_P_final_px"]
             pw, pp = eps_w(p, sol.state), eps_p(p, sol.state)
             # the wires each solution places, against the truth (eps_W is not accuracy)
@@ -91,7 +100,9 @@ def main() -> None:
                 f"{name:18s} {rec.metrics['eps_W_initial']:9.2f} {rec.metrics['evaluations']:6d} "
                 f"{rec.solution.seconds:7.1f} {fw:9.2f} {fp:6.2f} "
                 f"{_f(med([w.median_m for w in matched]))} | {sol.evaluations:6d} "
-                f"{sol.seconds:7.1f} {pw:9.2f} {pp:6.2f} {_f(pm)} | {pw / max(fw, 1e-9):6.2f}")
+                f"{sol.seconds:7.1f} {pw:9.2f} {pp:6.2f} {_f(pm)} {stop:9s} | "
+                f"{pw / max(fw, 1e-9):6.2f} {sol.seconds / max(rec.solution.seconds, 1e-9):7.1f} "
+                f"{'yes' if fw <= pw and fp <= pp + 1e-3 else 'no':>5s}")
     print("\nAccuracy against truth (medians over the matched wires)")
     print(f"{'scene':18s} found extra med_m rel_m   p95_m  compl sag_m  depth  cam_m  "
           f"prior_m cam_deg prior_deg")
@@ -100,10 +111,12 @@ def main() -> None:
     print(f"{'scene':18s} {'render':>7s} {'segment':>7s} {'sfm':>7s} {'assoc':>7s} "
           f"{'optim':>7s} {'total':>7s}")
     print("\n".join(speed))
-    print("\nSolvers on the same problem: default (fast) | paper (NEWUOA) | eps_W ratio")
+    print("\nSolvers on the same problem: default (fast) | paper (NEWUOA, and why it "
+          "stopped) | paper/fast eps_W, paper/fast seconds, fast at equal or lower eps_W "
+          "and eps_P")
     print(f"{'scene':18s} {'eps_W_0':>9s} {'evals':>6s} {'s':>7s} {'eps_W':>9s} {'eps_P':>6s} "
-          f"{'med_m':>5s} | {'evals':>6s} {'s':>7s} {'eps_W':>9s} {'eps_P':>6s} {'med_m':>5s} | "
-          f"paper/fast")
+          f"{'med_m':>5s} | {'evals':>6s} {'s':>7s} {'eps_W':>9s} {'eps_P':>6s} {'med_m':>5s} "
+          f"{'stop':9s} | {'eps_W':>6s} {'s':>7s} {'<=eps':>5s}")
     print("\n".join(solvers))
 
 
