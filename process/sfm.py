@@ -2,7 +2,8 @@
 
 SIFT on every photo (``max_image_size`` caps extraction; no upsampled first
 octave), extracted once, a couple of photos per call so that the run can say
-how far it is; the pairs to match chosen from the pose priors (each photo with
+how far it is (and kept for the next run on the same photos and options, as are
+the matches); the pairs to match chosen from the pose priors (each photo with
 its nearest neighbours that look the same way; every pair for a few photos or
 when priors are missing), matched a few pairs per call; incremental mapping
 with the log's calibration held fixed (one camera), reporting each photo it
@@ -16,6 +17,8 @@ roll about a straight flight path free.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
 import shutil
 import time
@@ -122,21 +125,32 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
     if len(photos) < 2:
         raise SfmError("Structure from Motion needs at least two photos")
     images = workdir / "images"
-    shutil.rmtree(workdir, ignore_errors=True)
-    images.mkdir(parents=True)
-    names = {}
-    for seq, data in photos:
-        name = image_name(seq)
-        (images / name).write_bytes(data)
-        names[name] = seq
     db = workdir / "database.db"
+    names = {image_name(seq): seq for seq, _ in photos}
+    features_key = _key(sorted((image_name(s), hashlib.sha1(d).hexdigest()) for s, d in photos),
+                        cal, cfg.max_image_size, cfg.max_num_features, cfg.first_octave)
     stats: dict[str, float] = {}
     t = time.monotonic()
-    extract(db, images, list(names), cal, cfg, progress)
+    if _reusable(workdir / "features.key", features_key, db):
+        progress(f"SfM features of {len(photos)} photos: kept from the last run (same "
+                 f"photos, calibration and SIFT options)")
+    else:
+        shutil.rmtree(workdir, ignore_errors=True)
+        images.mkdir(parents=True)
+        for seq, data in photos:
+            (images / image_name(seq)).write_bytes(data)
+        extract(db, images, list(names), cal, cfg, progress)
+        (workdir / "features.key").write_text(features_key)
     stats["extraction_s"] = time.monotonic() - t
     t = time.monotonic()
     pairs, how = choose_pairs([seq for seq, _ in photos], priors, cal, cfg)
-    match_pairs(db, [(image_name(a), image_name(b)) for a, b in pairs], cfg, progress, how)
+    pair_names = [(image_name(a), image_name(b)) for a, b in pairs]
+    matches_key = _key(features_key, pair_names, cfg.num_threads)
+    if _reusable(workdir / "matches.key", matches_key, db):
+        progress(f"SfM matches of {len(pairs)} pairs: kept from the last run")
+    else:
+        match_pairs(db, pair_names, cfg, progress, how)
+        (workdir / "matches.key").write_text(matches_key)
     stats["matching_s"] = time.monotonic() - t
     stats["pairs"] = len(pairs)
     stats["pairs_exhaustive"] = len(photos) * (len(photos) - 1) // 2
@@ -151,6 +165,7 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
         options.ba_refine_extra_params = False
         options.mapper.init_min_tri_angle = angle
         out = workdir / f"sparse_{angle:g}"
+        shutil.rmtree(out, ignore_errors=True)
         out.mkdir()
         tracker = Tracker(progress, "SfM mapping", len(photos), "photos registered")
         tracker.note = f"initial triangulation angle {angle:g} deg"
@@ -187,6 +202,20 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
         _check_vertical(result, priors)
     result.seconds = time.monotonic() - start
     return result
+
+
+def _key(*parts) -> str:
+    """What a stage's output depends on, as a string to compare with the last run's."""
+    return json.dumps(parts, default=str, sort_keys=True)
+
+
+def _reusable(key_file: Path, key: str, db: Path) -> bool:
+    """Outputs kept from the last run are used again when they came from the same inputs
+    (hloc's rule): a second `process` with another solver skips SIFT and matching."""
+    try:
+        return db.exists() and key_file.read_text() == key
+    except OSError:
+        return False
 
 
 def extract(db: Path, images: Path, names: list[str], cal: Calibration, cfg: SfmConfig,
