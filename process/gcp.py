@@ -289,3 +289,50 @@ def evaluate(points: list[GroundPoint], poses: dict[int, Pose], camera: CameraMo
     names = _name_to_seq(records, poses)
     return GcpResult(transform, errors(points, measure(points, poses, camera, names), poses,
                                        names), warnings)
+
+
+@dataclass
+class GcpRun:
+    """The GCPs of one `process` run: read, fitted, and the model moved onto them."""
+
+    points: list[GroundPoint]
+    fit: GcpResult
+    poses: dict[int, Pose]
+    points_enu: np.ndarray | None
+    records: dict[int, CaptureRecord]
+
+
+def bring_onto_gcps(path: str | Path, origin: Origin | None, camera: CameraModel,
+                    poses: dict[int, Pose], points_enu: np.ndarray | None,
+                    records: dict[int, CaptureRecord], progress=lambda s: None) -> GcpRun:
+    """Cameras, SfM points and the priors' positions moved by the GCP similarity."""
+    if origin is None:
+        raise GcpError("the flight log has no origin: GCPs cannot be placed in its frame")
+    points = read_gcp_file(path, origin)
+    fit = align_to_gcps(points, poses, camera, records)
+    sim = fit.transform
+    progress(f"GCPs: {sum(not p.check for p in points)} control, "
+             f"{sum(p.check for p in points)} check point(s); the model moved "
+             f"{np.linalg.norm(sim.t):.2f} m, scale {sim.s:.5f}")
+    moved_points = None if points_enu is None or not len(points_enu) else \
+        sim.point(points_enu)
+    return GcpRun(points, fit, {s: sim.pose(p) for s, p in poses.items()},
+                  moved_points if moved_points is not None else points_enu,
+                  {s: sim.record(r) for s, r in records.items()})
+
+
+def final_metrics(run: GcpRun, final_poses: dict[int, Pose], camera: CameraModel,
+                  progress=lambda s: None) -> tuple[dict, str]:
+    """The GCP errors with the refined cameras: the metrics block and one summary line."""
+    res = evaluate(run.points, final_poses, camera, run.records, run.fit.transform,
+                   run.fit.warnings)
+    for line in res.lines():
+        progress(line)
+    s = res.summary()
+    words = [f"ground control: {s['control_points']} control point(s), residual rms "
+             f"{s['control_rms_m']:.3f} m" if s["control_rms_m"] is not None else
+             "ground control: no control point triangulated with the final cameras"]
+    if s["check_points"]:
+        words.append(f"{s['check_points']} check point(s): rms {s['check_rms_m']:.3f} m, "
+                     f"worst {s['check_max_m']:.3f} m")
+    return s, "; ".join(words)

@@ -46,6 +46,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sift-max-size", type=int, default=SfmConfig().max_image_size,
                    help="longest image side for SIFT extraction (px, default %(default)s)")
     add_import_options(p)
+    p.add_argument("--gcp", metavar="FILE", default=None,
+                   help="ground control points, OpenDroneMap's gcp_list.txt (a projection "
+                   "line, then 'geo_x geo_y geo_z px py image_name [name]'; names chk*/check* "
+                   "are check points): the model is brought onto them")
     p.add_argument("--crs", metavar="EPSG:CODE", default=None,
                    help="horizontal CRS of wires.las (pyproj; default: the origin's UTM zone)")
     p.add_argument("--heights", choices=[h.value for h in Heights], default=Heights.MSL.value,
@@ -71,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
     if not os.access(out, os.W_OK):
         raise WirescanError(f"{out}: the output folder is not writable")
     base = ProcessConfig()
-    cfg = ProcessConfig(solver=args.solver, planes=args.planes,
+    cfg = ProcessConfig(solver=args.solver, planes=args.planes, gcp_file=args.gcp,
                         refine_cameras=args.refine_cameras,
                         segmentation=replace(base.segmentation, method=args.segmentation),
                         sfm=SfmConfig(max_image_size=args.sift_max_size),

@@ -68,6 +68,8 @@ class ProcessConfig:
     association: AssociationConfig = field(default_factory=AssociationConfig)
     fast: FastConfig = field(default_factory=FastConfig)
     paper: PaperConfig = field(default_factory=PaperConfig)
+    # ground control points (OpenDroneMap gcp_list.txt) the model is brought onto after SfM
+    gcp_file: str | None = None
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -186,6 +188,14 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
                         f"pose priors, and {len(points_enu)} matched points were triangulated "
                         f"from them")
     seconds["sfm"] = time.monotonic() - t
+    gcp_run = None
+    if cfg.gcp_file:  # the GNSS bias corrected: cameras, points and the priors' positions
+        from .gcp import bring_onto_gcps
+
+        gcp_run = bring_onto_gcps(cfg.gcp_file, log.origin, camera, poses, points_enu,
+                                  records, progress)
+        poses, points_enu, records = gcp_run.poses, gcp_run.points_enu, gcp_run.records
+        warnings += gcp_run.fit.warnings
 
     # 3. which curve is which wire
     progress("association: which curve is which wire, checked in 3D")
@@ -243,6 +253,14 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
                "evaluations": sol.evaluations, "solver": cfg.solver,
                "cameras_refined": bool(refine or cfg.solver == "paper"),
                "seconds": {k: round(v, 2) for k, v in seconds.items()}, "sfm": sfm_stats}
+    if gcp_run is not None:  # the errors at the GCPs with the refined cameras
+        from .gcp import final_metrics
+
+        final = dict(poses)
+        final.update({s: Pose(sol.state.R[i], sol.state.c[i])
+                      for i, s in enumerate(problem.seqs)})
+        metrics["gcp"], line = final_metrics(gcp_run, final, camera, progress)
+        warnings.append(line)
     return Reconstruction(str(log_path), camera, log.origin, n_total, segs, priors,
                           problem, sol, wires, metrics, warnings, cfg, points_enu)
 

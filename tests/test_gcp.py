@@ -147,3 +147,111 @@ def test_too_few_control_points_is_one_sentence():
                                                    (image_name(1), 300, 300)])]
     with pytest.raises(GcpError, match="needs 3"):
         align_to_gcps(pts, poses, cam, {})
+
+
+# ----------------------------------------------------------------------------- end to end
+def biased_copy(src: Path, dst: Path, bias_enu_m: np.ndarray) -> None:
+    """``src``'s photos, calibration and priors with every prior position shifted by
+    ``bias_enu_m`` (a standalone receiver's bias), written with FlightLogWriter."""
+    from dataclasses import replace
+
+    from capture.flightlog import FlightLog, FlightLogWriter
+
+    log = FlightLog.open(src)
+    frame = EnuFrame(log.origin.lat_deg, log.origin.lon_deg, log.origin.alt_m)
+    with FlightLogWriter(dst, origin=log.origin, camera_mount=log.camera_mount,
+                         writer_name="test biased copy", queue_size=100_000) as w:
+        w.write_calibration(log.calibration, log.calibration.stamp_ns)
+        for ph in log.iter_photos():
+            rec = ph.capture
+            p = np.asarray(rec.position_enu_m) + bias_enu_m
+            lat, lon, alt = frame.to_geodetic(p)
+            w.write_photo(ph.data, replace(rec, position_enu_m=tuple(p), lat_deg=lat,
+                                           lon_deg=lon, alt_m=alt), seq=ph.seq,
+                          stamp_ns=ph.stamp_ns)
+
+
+def synthetic_gcps(truth: dict, world, n_control: int, n_check: int, sigma_px: float,
+                   rng: np.random.Generator) -> tuple[str, dict[str, np.ndarray]]:
+    """Points on the simulated ground seen by >= 5 true cameras, their pixels projected
+    with the true cameras plus noise; as ODM's gcp_list.txt in EPSG:4326 (lon lat alt).
+    (Seen by 3, far off to the side, a point's own depth sigma was 0.09 m at 0.5 px: a
+    check point there measures the clicks more than the model. Surveyors put targets
+    where many photos see them.)"""
+    cam = truth["camera"]
+    model = CameraModel(cam["width"], cam["height"], np.array(cam["K"]).reshape(3, 3),
+                        np.array(cam["D"]))
+    poses = {p["seq"]: Pose.from_quat(p["q_enu_camera_xyzw"], p["position_enu_m"])
+             for p in truth["photos"]}
+    o = truth["origin"]
+    frame = EnuFrame(o["lat_deg"], o["lon_deg"], o["alt_m"])
+    centres = np.array([p.position_enu_m for p in poses.values()])
+    lo, hi = centres[:, :2].min(0) - 40, centres[:, :2].max(0) + 40
+    cands = []
+    for xy in rng.uniform(lo, hi, (400, 2)):
+        X = np.array([xy[0], xy[1], world.ground_z(xy)])
+        seen = []
+        for s, pose in poses.items():
+            uv, front = model.project(pose, X.reshape(1, 3))
+            if front[0] and model.in_image(uv, margin=-50)[0]:
+                seen.append((s, uv[0]))
+        if len(seen) >= 5:
+            cands.append((X, seen))
+    assert len(cands) >= n_control + n_check
+    # spread out: farthest-point order
+    pick = [0]
+    while len(pick) < n_control + n_check:
+        d = [min(np.linalg.norm(c[0][:2] - cands[j][0][:2]) for j in pick) for c in cands]
+        pick.append(int(np.argmax(d)))
+    lines, surveyed = ["EPSG:4326"], {}
+    for k, j in enumerate(pick):
+        X, seen = cands[j]
+        name = f"gcp{k}" if k < n_control else f"chk{k}"
+        lat, lon, alt = frame.to_geodetic(X)
+        surveyed[name] = X
+        for s, uv in seen:
+            u, v = uv + rng.normal(0, sigma_px, 2)
+            lines.append(f"{lon:.9f} {lat:.9f} {alt:.4f} {u:.2f} {v:.2f} {image_name(s)} "
+                         f"{name}")
+    return "\n".join(lines) + "\n", surveyed
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1800)  # a simulation and a full process: 6-7 min on 2 busy cores
+def test_simulated_flight_with_7_m_bias_and_5_gcps(tmp_path):
+    """drone-noisy (standalone GNSS, 2 deg attitude) with every prior shifted a further
+    7 m: 5 control points (0.5 px clicks) bring the model onto the ground truth; the 3
+    check points end within 0.10 m (measured: 0.010-0.016 m, control residuals 2-13 mm)
+    and the wires within 0.25 m (median; measured 0.06-0.10 m)."""
+    import json
+
+    from process.reconstruct import ProcessConfig, reconstruct
+    from sim.scene import load_scene
+    from sim.score import score
+    from sim.world import build_world
+    from sim.world_flight import simulate_world_flight
+    from process.outputs import reconstruction_json
+
+    scene = load_scene("drone-noisy")
+    log, truth_path = simulate_world_flight(scene, tmp_path / "sim", progress=lambda t: None)
+    truth = json.loads(truth_path.read_text())
+    bias = np.array([6.0, -3.0, 2.0]) * 7.0 / np.linalg.norm([6.0, -3.0, 2.0])
+    biased = tmp_path / "biased.mcap"
+    biased_copy(log, biased, bias)
+    text, surveyed = synthetic_gcps(truth, build_world(scene), 5, 3, 0.5,
+                                    np.random.default_rng(7))
+    gcp_file = tmp_path / "gcp_list.txt"
+    gcp_file.write_text(text)
+    rec = reconstruct(biased, tmp_path / "work", ProcessConfig(gcp_file=str(gcp_file)),
+                      progress=lambda t: None)
+    g = rec.metrics["gcp"]
+    print(json.dumps({k: v for k, v in g.items() if k != "points"}, indent=1))
+    for row in g["points"]:
+        print(row)
+    assert g["control_points"] == 5 and g["check_points"] == 3
+    assert np.linalg.norm(g["transform"]["translation_m"]) > 5.0  # the bias was there
+    assert all(r["error_m"] < 0.10 for r in g["points"] if r["check"]), g["points"]
+    sc = score(reconstruction_json(rec), truth)
+    meds = [w.median_m for w in sc.wires if w.median_m is not None]
+    print("wires found", sc.found, "median", meds)
+    assert meds and max(meds) < 0.25
