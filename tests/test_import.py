@@ -407,3 +407,17 @@ def test_clock_offset_estimated_from_the_photos_own_positions(tmp_path):
     offset = float(res.clock.split("=")[1].split("s")[0])
     # the aircraft moves ~20 m/s: 0.1 s is 2 m, well within what the positions tell apart
     assert offset == pytest.approx(37.4, abs=0.1), res.clock
+
+
+def test_camera_file_of_another_size_is_one_line(tmp_path, capfd):
+    (tmp_path / "x.jpg").write_bytes(_jpeg())
+    toml = _camera_toml(tmp_path, w=640, h=480)
+    rc = main(["import", str(tmp_path / "x.jpg"), "-o", str(tmp_path / "f.mcap"),
+               "--camera", str(toml)])
+    err = capfd.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "640x480" in err[0]
+    toml.write_text("[camera]\nfocal = 3\n")
+    rc = main(["import", str(tmp_path / "x.jpg"), "-o", str(tmp_path / "f.mcap"),
+               "--camera", str(toml)])
+    err = capfd.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "unknown key" in err[0]

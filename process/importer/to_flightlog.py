@@ -110,6 +110,10 @@ def import_photos(inputs: list[Path], out: Path, opts: ImportOptions = ImportOpt
 
     # one camera: the first photo that gives intrinsics sets them
     intr = next((i for i in (intrinsics(p.meta, p.dji, cfg) for p in photos) if i), None)
+    if intr is None and cfg.get("camera"):
+        c = cfg["camera"]
+        raise ImportInputError(f"{opts.camera_toml}: [camera] is {c.get('width')}x"
+                               f"{c.get('height')}; no photo has that size")
     if intr is None:
         raise ImportInputError("no focal length in the photos' metadata (FocalLength with "
                                "FocalPlaneResolution, FocalLengthIn35mmFilm, DJI calibration)"
