@@ -183,17 +183,21 @@ def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | No
                 out.append(np.where(valid, r, 0.0))
         return np.concatenate(out)
 
+    with_prior = [i for i in range(p.n_cams) if i < len(p.priors) and p.priors[i] is not None]
+    if with_prior:
+        prior_c = np.array([p.priors[i].position_enu_m for i in with_prior])
+        prior_Rt = np.array([p.priors[i].R_enu_camera.T for i in with_prior])
+        prior_sm = np.array([np.broadcast_to(p.prior_sigma_m[i], 3) for i in with_prior])
+        prior_sr = np.array([p.prior_sigma_rad[i] for i in with_prior])[:, None]
+
     def prior_terms(state: State) -> list[np.ndarray]:
-        out = []
-        for i in range(p.n_cams) if lay.C else ():
-            prior = p.priors[i] if i < len(p.priors) else None
-            if prior is None:
-                continue
-            sm = p.prior_sigma_m[i]
-            out.append((state.c[i] - prior.position_enu_m) / sm)
-            rv = Rotation.from_matrix(state.R[i] @ prior.R_enu_camera.T).as_rotvec()
-            out.append(rv / p.prior_sigma_rad[i])
-        return out
+        """Per camera with a prior: its shift (3) and rotation vector (3) off the prior,
+        in the prior's sigmas."""
+        if not lay.C or not with_prior:
+            return []
+        dc = (state.c[with_prior] - prior_c) / prior_sm
+        rv = Rotation.from_matrix(state.R[with_prior] @ prior_Rt).as_rotvec() / prior_sr
+        return [np.column_stack([dc, rv]).ravel()]
 
     def residuals_rest(x: np.ndarray) -> np.ndarray:
         """Wires and priors: each row depends on one camera (and the shared unknowns)."""

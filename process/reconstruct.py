@@ -24,6 +24,7 @@ from .fast_solver import FastConfig, Solution, solve_fast
 from .paper_solver import PaperConfig, solve_paper
 from .prior_points import triangulate_from_priors
 from .progress import Tracker
+from .threads import limit_blas_threads
 from .problem import Problem, Track, eps_p, eps_w, initial_state
 from .run_record import RunRecord, sfm_summary
 from .segment import SegmentConfig, segment
@@ -100,6 +101,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     if cfg.solver not in SOLVERS:
         raise ProcessError(f"unknown solver {cfg.solver!r}; use one of {', '.join(SOLVERS)}")
     t_start = time.monotonic()
+    limit_blas_threads()  # small matrices: OpenBLAS's threads only wait on each other
     seconds: dict[str, float] = {}
     warnings: list[str] = []
     rr = record if record is not None else RunRecord(str(log_path))
