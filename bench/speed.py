@@ -23,6 +23,7 @@ between rows of one run are what to read.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import sys
@@ -95,6 +96,33 @@ def simulated(case: str, cache: Path) -> tuple[Path, Path, float]:
     return out / "flight.mcap", out / "truth.json", time.monotonic() - t
 
 
+STAGES = (("segmentation", "seg"), ("SfM features", "sift"), ("SfM match", "match"),
+          ("SfM mapping", "map"), ("association", "assoc"), ("optimisation", "optim"))
+
+
+class CpuByStage:
+    """A progress callback that books the process's CPU seconds (all threads) to the
+    stage that last reported: the wall clock of a loaded machine says little."""
+
+    def __init__(self) -> None:
+        self.cpu: dict[str, float] = {}
+        self.stage = "start"
+        self.mark = time.process_time()
+
+    def __call__(self, text: str) -> None:
+        stage = getattr(text, "stage", str(text))
+        name = next((short for prefix, short in STAGES if stage.startswith(prefix)),
+                    self.stage)
+        if str(text).startswith("optimisation done"):
+            name = "after"
+        self.book(name)
+
+    def book(self, name: str) -> None:
+        now = time.process_time()
+        self.cpu[self.stage] = self.cpu.get(self.stage, 0.0) + now - self.mark
+        self.stage, self.mark = name, now
+
+
 def run_case(case: str, cache: Path) -> dict:
     log, truth_path, t_render = simulated(case, cache)
     matching = case.split(":")[2] if case.count(":") == 2 else "auto"
@@ -108,12 +136,15 @@ def run_case(case: str, cache: Path) -> dict:
     work = cache / "work" / case.replace(":", "-")
     cpu0, t0 = time.process_time(), time.monotonic()
     try:
-        rec = reconstruct(log, work, cfg, progress=lambda s: None)
+        cpu = CpuByStage()
+        rec = reconstruct(log, work, cfg, progress=cpu)
+        cpu.book("after")
     except ProcessError as exc:
         row.update(error=str(exc), wall_s=time.monotonic() - t0,
                    cpu_s=time.process_time() - cpu0)
         return row
     row.update(wall_s=time.monotonic() - t0, cpu_s=time.process_time() - cpu0)
+    row.update({f"cpu_{k}": v for k, v in cpu.cpu.items()})
     m = rec.metrics
     row.update({k: m["seconds"].get(k, 0.0) for k in ("segmentation", "sfm", "association",
                                                        "optimization", "total")})
@@ -122,9 +153,14 @@ def run_case(case: str, cache: Path) -> dict:
     row["solver_s"] = rec.solution.seconds if rec.solution else 0.0
     row["registered"] = rec.problem.n_cams if rec.problem else 0
     s = score(reconstruction_json(rec), json.loads(truth_path.read_text()))
-    med = [w.median_m for w in s.wires if w.rec_id is not None]
+    matched = [w for w in s.wires if w.rec_id is not None]
+    med = [w.median_m for w in matched]
+    rel = [w.median_rel_m for w in matched if w.median_rel_m is not None]
     row.update(found=s.found, wires=len(s.wires), extra=s.extra_wires,
-               median_m=float(np.median(med)) if med else None)
+               median_m=float(np.median(med)) if med else None,
+               rel_m=float(np.median(rel)) if rel else None,
+               depth_pct=float(np.median([100 * w.depth_err_rel for w in matched]))
+               if matched else None)
     row["unregistered"] = sum("SfM could not register" in w for w in rec.warnings)
     return row
 
@@ -135,7 +171,8 @@ def _f(v, fmt: str = "{:.1f}") -> str:
 
 HEADER = (f"{'case':24s} {'ph':>3s} {'MP':>4s} | {'seg':>6s} {'sift':>6s} {'match':>6s} "
           f"{'pairs':>10s} {'map':>6s} {'reg':>5s} {'assoc':>6s} {'optim':>6s} {'evals':>5s} | "
-          f"{'total':>6s} {'cpu':>6s} | {'wires':>7s} {'med_m':>5s}")
+          f"{'total':>6s} {'cpu':>6s} | {'wires':>7s} {'med_m':>5s} {'rel_m':>5s} {'depth':>6s}"
+          f" | CPU s per stage")
 
 
 def line(r: dict) -> str:
@@ -147,7 +184,9 @@ def line(r: dict) -> str:
             f"{_f(r.get('mapping_s')):>6s} {r['photos'] - r['unregistered']:>2d}/{r['photos']:<2d} "
             f"{r['association']:6.1f} {r['optimization']:6.1f} {r['evaluations']:5d} | "
             f"{r['total']:6.1f} {r['cpu_s']:6.1f} | {r['found']:>2d}/{r['wires']:<2d}+{r['extra']:<2d} "
-            f"{_f(r['median_m'], '{:.3f}'):>5s}")
+            f"{_f(r['median_m'], '{:.3f}'):>5s} {_f(r['rel_m'], '{:.3f}'):>5s} "
+            f"{_f(r['depth_pct'], '{:.2f}%'):>6s} | "
+            + " ".join(f"{short} {r.get('cpu_' + short, 0.0):.1f}" for _, short in STAGES))
 
 
 def growth(rows: list[dict]) -> list[str]:
@@ -160,7 +199,7 @@ def growth(rows: list[dict]) -> list[str]:
             by_scene.setdefault(key, []).append(r)
     for key, rs in by_scene.items():
         rs.sort(key=lambda r: r["photos"])
-        for a, b in zip(rs, rs[1:]):
+        for a, b in itertools.pairwise(rs):
             stages = ["segmentation", "extraction_s", "matching_s", "mapping_s", "association",
                       "optimization", "total", "cpu_s"]
             ratios = " ".join(f"{s.replace('_s', '')} {b.get(s, 0) / max(a.get(s, 0), 1e-9):.2f}"

@@ -48,8 +48,15 @@ from scipy.spatial.transform import Rotation
 
 from .catenary import Catenary
 from .point_marginal import marginal_rows
-from .problem import (Problem, State, apply_increments, cast, initial_state, reprojection_px,
-                      retriangulate)
+from .problem import (
+    Problem,
+    State,
+    apply_increments,
+    cast,
+    initial_state,
+    reprojection_px,
+    retriangulate,
+)
 from .wire_fit import parabola_catenary
 
 GAUGE_RAD = 1e-5  # sigma of the mean rotation increment of the cameras

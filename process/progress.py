@@ -16,7 +16,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import TextIO
+from typing import Self, TextIO
 
 ProgressFn = Callable[[str], None]
 
@@ -48,7 +48,7 @@ class Update(str):
     note: str
 
     def __new__(cls, stage: str, done: float, total: float, unit: str, elapsed_s: float,
-                eta_s: float | None, note: str = "") -> Update:
+                eta_s: float | None, note: str = "") -> Self:
         left = f", ~{_duration(eta_s)} left" if eta_s is not None and done < total else ""
         if unit:
             text = f"{stage} {done:g}/{total:g} {unit}, {_duration(elapsed_s)}{left}"
@@ -169,13 +169,13 @@ class TerminalProgress:
         self._stop = threading.Event()
         self._watch: threading.Thread | None = None
 
-    def __enter__(self) -> TerminalProgress:
+    def __enter__(self) -> Self:
         return self.watch()
 
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def watch(self) -> TerminalProgress:
+    def watch(self) -> Self:
         """Start watching for silence (:meth:`close` stops it)."""
         if self._watch is None:
             self._watch = threading.Thread(target=self._watchdog, name="progress-watchdog",
@@ -223,7 +223,7 @@ class TerminalProgress:
         finished = u.done >= u.total
         self._last_text = str(u)
         if self.tty:
-            filled = int(round(self.width * u.fraction))
+            filled = round(self.width * u.fraction)
             bar = "#" * filled + "-" * (self.width - filled)
             self.stream.write(f"\r\x1b[2K{self._stamp()} [{bar}] {u}")
             self.stream.flush()

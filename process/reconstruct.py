@@ -23,13 +23,13 @@ from .camera_model import CameraModel, Pose
 from .fast_solver import FastConfig, Solution, solve_fast
 from .paper_solver import PaperConfig, solve_paper
 from .prior_points import triangulate_from_priors
-from .progress import Tracker
-from .threads import limit_blas_threads
 from .problem import Problem, Track, eps_p, eps_w, initial_state
+from .progress import Tracker
 from .run_record import RunRecord, sfm_summary
 from .segment import SegmentConfig, segment
 from .segment_ridge import RidgeConfig
 from .sfm import SfmConfig, SfmError, image_name, run_sfm
+from .threads import limit_blas_threads
 from .wire_fit import WireResult, fit_wire, height_above_ground
 from .wires2d import Wires2D
 

@@ -173,8 +173,8 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
         with tracker.heartbeat():
             recs = pycolmap.incremental_mapping(
                 str(db), str(images), str(out), options=options,
-                initial_image_pair_callback=lambda: tracker.set(2),
-                next_image_callback=lambda: tracker.advance(1))
+                initial_image_pair_callback=lambda t=tracker: t.set(2),
+                next_image_callback=lambda t=tracker: t.advance(1))
         if recs:
             rec = max(recs.values(), key=lambda r: r.num_reg_images())
             if best is None or rec.num_reg_images() > best.num_reg_images():
@@ -327,7 +327,7 @@ def _extract(rec, names: dict[str, int], angle: float) -> SfmResult:
         R_cw = np.asarray(cw.rotation.matrix())
         poses[seq] = Pose(R_cw.T, np.asarray(image.projection_center(), float))
     points, obs = [], []
-    for _, p in rec.points3D.items():
+    for p in rec.points3D.values():
         idx = len(points)
         points.append(np.asarray(p.xyz, float))
         for e in p.track.elements:

@@ -52,7 +52,7 @@ def _ground_points(seed: int = 0, noise_px: float = 0.3):
     from process.problem import Problem
     from sim.world_flight import camera_model
 
-    scene, world, traj, _ = scene_trajectory("drone-3wire")
+    scene, _, traj, _ = scene_trajectory("drone-3wire")
     cam = camera_model(scene)
     rng = np.random.default_rng(seed)
     pts = np.column_stack([rng.uniform(-40, 60, 3000), rng.uniform(-20, 20, 3000),
