@@ -147,6 +147,7 @@ class CaptureSession:
         self._announce: queue.Queue[tuple | None] = queue.Queue()
         self._unwritten_bytes = 0  # photo bytes queued to the writer, not yet on disk
         self._bytes_lock = threading.Lock()
+        self._stats_lock = threading.Lock()
         self._missed_unreported = 0
         self._next_missed_report = 0.0
         self.disk_low = False
@@ -384,9 +385,10 @@ class CaptureSession:
             if error is not None:
                 self._not_recorded(p, record, error)
                 continue
-            self.stats.photos += 1
-            if record is not None and record.extra.get("stale"):
-                self.stats.stale_priors += 1
+            with self._stats_lock:
+                self.stats.photos += 1
+                if record is not None and record.extra.get("stale"):
+                    self.stats.stale_priors += 1
             if self.protocol is not None:
                 self.protocol.image_captured(record, True, p.index)
 
@@ -403,7 +405,8 @@ class CaptureSession:
                 return f"flight log writer stopped: {failure}"
 
     def _not_recorded(self, p: _Pending, record: CaptureRecord | None, why: str) -> None:
-        self.stats.dropped += 1
+        with self._stats_lock:  # three threads report losses
+            self.stats.dropped += 1
         self.event("error", f"photo {p.seq} not recorded: {why}")
         if self.protocol is not None:
             self.protocol.image_captured(record, False, p.index)
@@ -435,7 +438,7 @@ class CaptureSession:
         except WriterClosed:
             pass  # the session is finishing
         except WriterQueueFull:
-            self.stats.dropped += 1
+            pass  # the writer counts what it refused and logs it as an event
 
     def _take_message(self, msg: object, host_ns: int) -> None:
         kind = msg.get_type()  # type: ignore[attr-defined]
