@@ -31,7 +31,7 @@ def sfm_summary(sfm, log_seqs: list[int], warnings: list[str]) -> dict:
         why = [w.split(": ", 1)[1] for w in warnings if w.startswith(f"photo {seq}: ")]
         left[seq] = why[0] if why else "not given to SfM"
     for seq in sfm.unregistered:
-        left[seq] = "SfM could not register it (too few matches with the others)"
+        left[seq] = "SfM could not register it into the model"
     return {"registered": len(sfm.registered), "total": len(log_seqs),
             "points": len(sfm.points_enu),
             "reprojection_px": round(float(sfm.mean_reprojection_px), 3),
