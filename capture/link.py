@@ -215,10 +215,13 @@ class VehicleLink(MavlinkWorker):
             self._lost_reported[src] = st.source_lost[src]
             self._received_reported[src] = st.source_received[src]
         if parts:
-            self._on_event("warning", "MAVLink messages lost (sequence gaps), by "
-                           "system/component: " + ", ".join(parts))
+            self._on_event("warning", "MAVLink messages lost (sequence gaps; at least: a "
+                           "run of 256 wraps unseen), by system/component: " + ", ".join(parts))
 
     def _count_sequence(self, msg: object) -> None:
+        """Messages lost from this source, by the gaps in its 8-bit sequence number: a lower
+        bound, as a run of 256 or more lost in a row (a receiver stalled for 26 ms at
+        10 000 msg/s) wraps the sequence unseen."""
         src = (msg.get_srcSystem(), msg.get_srcComponent())  # type: ignore[attr-defined]
         seq = msg.get_seq()  # type: ignore[attr-defined]
         st = self.status

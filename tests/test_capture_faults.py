@@ -440,3 +440,45 @@ def test_writer_dying_mid_flight_stops_capture_and_says_so(tmp_path: Path) -> No
     assert session.stats.photos == len(announced)
     # it stopped at once: not 20 s of photos
     assert session._seq < 5 + 20
+
+
+@pytest.mark.slow
+def test_flood_of_10000_messages_per_second_every_loss_counted(tmp_path: Path) -> None:
+    """A second source floods capture's port at 10 000 messages/s on top of the vehicle.
+    Its losses are counted from the 8-bit sequence numbers: never more than were lost, a
+    lower bound (a run of 256 or more lost in a row wraps the sequence unseen), reported
+    per source; the vehicle's photos go on."""
+    sent = [0]
+    stop = threading.Event()
+
+    def flood(port, ap, link, session) -> None:
+        def run() -> None:
+            conn = connect(f"udpout:127.0.0.1:{port}", source_system=7, source_component=42)
+            period = 1e-4
+            next_t = time.monotonic()
+            while not stop.is_set() and sent[0] < 40_000:
+                conn.mav.attitude_send(sent[0] % 2**32, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                sent[0] += 1
+                next_t += period
+                wait = next_t - time.monotonic()
+                if wait > 0:
+                    time.sleep(wait)
+            conn.close()
+
+        threading.Thread(target=run, daemon=True).start()
+
+    try:
+        session, log, _ap = run_session(tmp_path, 8.0, setup=flood)
+    finally:
+        stop.set()
+    st = session.link.status
+    got, lost = st.source_received[(7, 42)], st.source_lost[(7, 42)]
+    assert sent[0] >= 20_000
+    assert got > 0.2 * sent[0]  # how much gets through depends on the machine's load
+    unseen = sent[0] - got - lost
+    print(f"\nflood: sent {sent[0]}, received {got}, counted lost {lost}, unseen {unseen}")
+    assert unseen >= 0, "more counted than were lost"
+    assert lost > 0
+    events = [e.data.message for e in log.events if "sequence gaps" in e.data.message]
+    assert any("7/42:" in m and "at least" in m for m in events), events
+    assert len(log.photos) >= 25, "the vehicle's photos go on under the flood"
