@@ -120,6 +120,8 @@ def _category(stderr: str, code: int | None) -> str:
     text = line.lower()
     if code is None:
         return "timeout: " + line
+    if code < 0:
+        return f"killed (signal {-code})"
     if "internal error" in text or code not in (1, 2):
         return f"crash (exit {code}): " + line
     for key, cat in (("no wire found", "no wire"), ("overlap", "no overlap"),
@@ -130,13 +132,14 @@ def _category(stderr: str, code: int | None) -> str:
     return f"refused (exit {code}): {line}"
 
 
-def run_seed(seed: int, max_mp: float | None, timeout_s: float, keep: Path | None) -> Row:
+def run_seed(seed: int, max_mp: float | None, timeout_s: float, keep: Path | None,
+             keep_wire_px: bool = False) -> Row:
     row = Row(seed)
     with tempfile.TemporaryDirectory() as tmp:
         out = (keep / f"seed-{seed}") if keep else Path(tmp)
         out.mkdir(parents=True, exist_ok=True)
         scene, kinds = random_draw(seed)
-        scene = cap_megapixels(scene, max_mp)
+        scene = cap_megapixels(scene, max_mp, keep_wire_px=keep_wire_px)
         row.priors, row.flight = str(kinds["priors"]), str(kinds["flight"])
         row.megapixels = scene.camera.width * scene.camera.height / 1e6
         t = time.monotonic()
@@ -236,12 +239,16 @@ def main() -> None:
     ap.add_argument("--seeds", required=True, help="e.g. 1000-1029 or 1000,1004-1006")
     ap.add_argument("--max-megapixels", type=float, default=None,
                     help="scale the photos down (default: full size, what README quotes)")
+    ap.add_argument("--keep-wire-px", action="store_true",
+                    help="with --max-megapixels: wires as many pixels wide as at full size")
     ap.add_argument("--timeout", type=float, default=3600.0, help="per process run (s)")
     ap.add_argument("--keep", type=Path, default=None, help="keep every seed's files here")
     args = ap.parse_args()
     seeds = parse_seeds(args.seeds)
     tuning = [s for s in seeds if s < TUNING_SEEDS_BELOW]
     size = f"at most {args.max_megapixels:g} MP" if args.max_megapixels else "full size"
+    if args.max_megapixels and args.keep_wire_px:
+        size += " (wires as many px wide as at full size)"
     print(f"Fresh-seed bench: seeds {args.seeds}, photos {size}. Tuning may look at seeds "
           f"< {TUNING_SEEDS_BELOW} only; the README table is seeds >= {TUNING_SEEDS_BELOW}"
           + (f" (THIS RUN HAS {len(tuning)} TUNING SEEDS: not for the README)" if tuning
@@ -253,7 +260,8 @@ def main() -> None:
     rows = []
     for seed in seeds:
         try:
-            row = run_seed(seed, args.max_megapixels, args.timeout, args.keep)
+            row = run_seed(seed, args.max_megapixels, args.timeout, args.keep,
+                           args.keep_wire_px)
         except Exception as exc:  # the bench itself: still one row, go on
             row = Row(seed, failure=f"bench crash: {type(exc).__name__}: {exc}")
             traceback.print_exc(file=sys.stderr)

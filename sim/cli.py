@@ -27,6 +27,9 @@ def _scene_args(p: argparse.ArgumentParser) -> None:
                        help="a scene drawn from the family (see sim scenes --describe-random)")
     p.add_argument("--max-megapixels", type=_positive, default=None, metavar="MP",
                    help="scale the photos down (same field of view) to at most this size")
+    p.add_argument("--keep-wire-px", action="store_true",
+                   help="with --max-megapixels: thicker wires, as many pixels wide as at "
+                   "full size (same centre lines)")
 
 
 def _scene(args: argparse.Namespace) -> Scene:
@@ -36,7 +39,7 @@ def _scene(args: argparse.Namespace) -> Scene:
         scene = random_scene(args.random)
     else:
         scene = load_scene(args.scene)
-    return cap_megapixels(scene, args.max_megapixels)
+    return cap_megapixels(scene, args.max_megapixels, keep_wire_px=args.keep_wire_px)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

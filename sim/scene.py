@@ -224,9 +224,16 @@ def check_scene(scene: Scene, where: str = "scene") -> None:
         raise SceneError(f"{where}: " + "; ".join(problems))
 
 
-def cap_megapixels(scene: Scene, max_megapixels: float | None) -> Scene:
+def cap_megapixels(scene: Scene, max_megapixels: float | None, *,
+                   keep_wire_px: bool = False) -> Scene:
     """The scene with its photos scaled down (same field of view) to at most
-    ``max_megapixels``; unchanged if they are already smaller."""
+    ``max_megapixels``; unchanged if they are already smaller.
+
+    ``keep_wire_px``: the wires' diameters grow by the same factor, so that they are as
+    many pixels wide as at full size (their centre lines, the truth, are unchanged): a
+    small run then poses the full-size flight's detection problem. Without it a 25 mm
+    wire 40 m away, 2.5 px wide in a 30 MP photo, is a faint 0.4 px line at 1 MP.
+    """
     if max_megapixels is None:
         return scene
     if max_megapixels <= 0:
@@ -236,8 +243,14 @@ def cap_megapixels(scene: Scene, max_megapixels: float | None) -> Scene:
     if k >= 1.0:
         return scene
     w, h = max(2, int(round(c.width * k))), max(2, int(round(c.height * k)))
-    return dataclasses.replace(scene, camera=dataclasses.replace(
+    scene = dataclasses.replace(scene, camera=dataclasses.replace(
         c, width=w, height=h, focal_px=c.focal_px * w / c.width))
+    if keep_wire_px:
+        grow = c.width / w
+        scene = dataclasses.replace(scene, line=dataclasses.replace(scene.line, wires=tuple(
+            dataclasses.replace(wire, diameter_m=wire.diameter_m * grow)
+            for wire in scene.line.wires)))
+    return scene
 
 
 def scene_to_dict(scene: Scene) -> dict[str, Any]:

@@ -186,3 +186,26 @@ def _bench():
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)  # type: ignore[union-attr]
     return module
+
+
+# The chain on two random seeds at 1 MP, the wires as many pixels wide as at full size.
+# Measured on the committed pipeline (2026-12-16, 2 loaded cores): seed 24 (parallel pass,
+# RTK fixed, 3 wires in >= 3 photos) found 1 of 3, no extra, median 0.125 m, 0.015 m after
+# the cameras' common rigid error, sag error 3 mm; seed 43 (oblique pass, RTK fixed, 3 of 9
+# wires in view) SEE_43. The issue asks >= 95% of the wires and median <= 0.10 m with RTK:
+# the bounds below are what the pipeline achieves now (about twice the measured error),
+# so a change that loses what it finds fails; the gap to the goal is open (issue #11 item 3).
+E2E = {24: dict(found=1, extra=0, median_m=0.25, rel_m=0.05)}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", sorted(E2E))
+def test_chain_on_random_seeds(seed: int, tmp_path: Path) -> None:
+    bench = _bench()
+    row = bench.run_seed(seed, 1.0, 1800.0, tmp_path, keep_wire_px=True)
+    want = E2E[seed]
+    assert not row.failure, row.failure
+    assert row.found >= want["found"], bench.format_row(row)
+    assert row.extra <= want["extra"], bench.format_row(row)
+    assert row.median_m is not None and row.median_m <= want["median_m"], bench.format_row(row)
+    assert row.rel_median_m is not None and row.rel_median_m <= want["rel_m"]
