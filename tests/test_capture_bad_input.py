@@ -199,7 +199,7 @@ def test_empty_signing_key(tmp_path: Path, capsys) -> None:
 
 @pytest.mark.parametrize("index", [0, 9, 21, 35, 43])
 def test_bad_config_as_a_real_process(index: int, tmp_path: Path) -> None:
-    name, config, flags, expected = CONFIG_CASES[index]
+    _name, config, flags, expected = CONFIG_CASES[index]
     cfg = tmp_path / "c.toml"
     cfg.write_text(config)
     args = _replace(base_args(tmp_path / "out", free_port()) + ["--config", str(cfg)], flags)
@@ -210,6 +210,6 @@ def test_bad_config_as_a_real_process(index: int, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("index", [0, 11, 26])
 def test_bad_flags_as_a_real_process(index: int, tmp_path: Path) -> None:
-    name, flags, expected = FLAG_CASES[index]
+    _name, flags, expected = FLAG_CASES[index]
     result = run_cli(*_replace(base_args(tmp_path / "out", free_port()), flags), timeout=30)
     one_line_exit_2(result.returncode, result.stderr, expected)

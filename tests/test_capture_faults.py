@@ -264,7 +264,7 @@ class LossyRelay:
 
 
 def run_session(out: Path, seconds: float, *, faults: Faults | None = None,
-                trigger: Trigger = Trigger("interval", 0.2), setup=None, relay_loss=None,
+                trigger: Trigger | None = None, setup=None, relay_loss=None,
                 **ap_kw):
     _scene, _world, traj, frame = scene_trajectory()
     port = free_port()
@@ -275,7 +275,8 @@ def run_session(out: Path, seconds: float, *, faults: Faults | None = None,
                            faults=faults, **ap_kw)
     link = VehicleLink(f"udpin:127.0.0.1:{port}", clock=clock)
     session = CaptureSession(link, PatternCamera({"width": 320, "height": 240}, clock), out,
-                             clock=clock, trigger=trigger, mount=MOUNT)
+                             clock=clock, trigger=trigger or Trigger("interval", 0.2),
+                             mount=MOUNT)
     if relay is not None:
         relay.__enter__()
     try:
@@ -423,7 +424,7 @@ def test_writer_dying_mid_flight_stops_capture_and_says_so(tmp_path: Path) -> No
         threading.Thread(target=fail_later, daemon=True).start()
 
     try:
-        session, log, _ap = run_session(tmp_path, 20.0, setup=inject,
+        session, _log, _ap = run_session(tmp_path, 20.0, setup=inject,
                                         trigger=Trigger("interval", 0.1))
         time.sleep(0.3)
     finally:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from capture.flightlog import CameraMount
@@ -76,7 +78,7 @@ def test_extrapolated_with_the_velocity_and_its_sigma_covers_it() -> None:
 def test_sigma_grows_with_age_and_speed_and_stale_is_marked() -> None:
     b = buffers_until(5.0)
     sig = [prior_error(b, 5.0 + dt)[1].position_sigma_m[0] for dt in (0.05, 0.2, 0.5, 2, 10)]
-    assert all(a < b for a, b in zip(sig, sig[1:], strict=False)), sig
+    assert all(a < b for a, b in itertools.pairwise(sig)), sig
     limit_s = STALE_PERIODS * ATT_PERIOD_NS / 1e9  # the faster stream goes stale first
     assert not prior_error(b, 5.0 + 0.8 * limit_s)[1].extra["stale"]
     assert prior_error(b, 5.0 + 1.2 * limit_s)[1].extra["stale"]
