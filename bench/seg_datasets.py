@@ -95,11 +95,30 @@ def ttpla() -> list[Photo]:
             m = np.zeros((h, w), np.uint8)
             cv2.fillPoly(m, [np.round(np.array(shape["points"])).astype(np.int32)], 1)
             union |= m
-            cables.append(_thin_fast(m))
+            cables.append(_thin_cached(m))
         gt = np.zeros((h, w), bool)
         for c in cables:
             gt |= c
         out.append(Photo("ttpla", p.stem, p, gt, False, cables, union > 0))
+    return out
+
+
+CACHE = Path("/tmp/wirescan-seg-bench")
+
+
+def _thin_cached(mask: np.ndarray) -> np.ndarray:
+    """``_thin_fast``, kept on disk by the mask's hash (Zhang-Suen on 4K takes seconds)."""
+    import hashlib
+
+    path = CACHE / f"thin-{hashlib.sha1(np.packbits(mask).tobytes()).hexdigest()[:16]}.npy"
+    if path.exists():
+        out = np.zeros(mask.shape, bool)
+        yx = np.load(path)
+        out[yx[:, 0], yx[:, 1]] = True
+        return out
+    out = _thin_fast(mask)
+    CACHE.mkdir(parents=True, exist_ok=True)
+    np.save(path, np.argwhere(out).astype(np.int32))
     return out
 
 

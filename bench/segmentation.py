@@ -30,13 +30,13 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from seg_datasets import CABLE_FOUND_FRAC, ON_WIRE_FRAC, Photo, load  # noqa: E402
+from seg_datasets import CABLE_FOUND_FRAC, ON_WIRE_FRAC, Photo, load
 
-from process.seg_confidence import MODEL_PATH, fit  # noqa: E402
-from process.seg_eval import best_f1, edges_map, match_counts  # noqa: E402
-from process.segment import SegmentConfig, segment  # noqa: E402
-from process.segment_ridge import RidgeConfig  # noqa: E402
-from process.wires2d import Wires2D  # noqa: E402
+from process.seg_confidence import MODEL_PATH, fit
+from process.seg_eval import best_f1, edges_map
+from process.segment import SegmentConfig, segment
+from process.segment_ridge import RidgeConfig
+from process.wires2d import Wires2D
 
 METHODS = ("paper", "default")
 REPORT_THRESHOLD = 0.5  # RidgeConfig.min_confidence: a curve more likely a wire than not
@@ -49,6 +49,8 @@ PROVENANCE = """constants and where they were chosen:
       they are the same for every fold (not cross-validated)
   classifier coefficients (process/seg_confidence.py): fitted on the training folds only
   classifier L2 penalty: chosen inside the training folds (inner 4-fold split)
+  candidate length 0.15 x diagonal (segment_ridge min_length_frac; was 0.25): compared on
+      folds 1-4 only, for the share of TTPLA cables among the candidates
   report threshold 0.5: not tuned (a calibrated probability: more likely a wire than not)
   match tolerance 0.0075 x diagonal, cable found at >= 50 % of its centre line, curve on a
       wire at >= 50 % of its points: the benchmark's and this bench's definitions"""
@@ -106,12 +108,28 @@ def _rows(items: list[dict]) -> tuple[list[dict], np.ndarray]:
     return rows, labels
 
 
+def _weights(items: list[dict]) -> np.ndarray:
+    """Per curve, so that each data set weighs alike in the fit (TTPLA's 8 photos hold
+    the road markings; PLDM's and mendeley's 130 photos would drown them)."""
+    ds = np.array([it["photo"].dataset for it in items for _ in it["wires"].wires])
+    w = np.ones(len(ds))
+    for d in np.unique(ds):
+        w[ds == d] = len(ds) / (len(np.unique(ds)) * np.sum(ds == d))
+    return w
+
+
+def _fit(items: list[dict], l2: float, meta: dict | None = None):
+    rows, y = _rows(items)
+    return fit(rows, y, l2, meta=meta, weights=_weights(items))
+
+
 def _log_loss(model, items: list[dict]) -> float:
+    """Held-out log loss, each data set weighing alike (as in the fit)."""
     rows, y = _rows(items)
     if not rows:
         return 0.0
     p = np.clip(model.probability(rows), 1e-6, 1 - 1e-6)
-    return float(-np.mean(y * np.log(p) + (1 - y) * np.log(1 - p)))
+    return float(np.sum(_weights(items) * -(y * np.log(p) + (1 - y) * np.log(1 - p))))
 
 
 def folds_of(items: list[dict], k: int) -> np.ndarray:
@@ -125,7 +143,7 @@ def folds_of(items: list[dict], k: int) -> np.ndarray:
     return fold
 
 
-def choose_l2(train: list[dict], grid=(0.3, 1.0, 3.0, 10.0, 30.0)) -> float:
+def choose_l2(train: list[dict], grid=(0.1, 0.3, 1.0, 3.0, 10.0, 30.0)) -> float:
     """The penalty with the lowest held-out log loss on an inner 4-fold split of ``train``."""
     inner = folds_of(train, 4)
     best, best_loss = L2, np.inf
@@ -134,10 +152,9 @@ def choose_l2(train: list[dict], grid=(0.3, 1.0, 3.0, 10.0, 30.0)) -> float:
         for f in range(4):
             tr = [it for it, g in zip(train, inner) if g != f]
             te = [it for it, g in zip(train, inner) if g == f]
-            rows, y = _rows(tr)
-            if y.min() == y.max():
+            if _rows(tr)[1].std() == 0:
                 continue
-            loss += _log_loss(fit(rows, y, l2), te) * len(_rows(te)[1])
+            loss += _log_loss(_fit(tr, l2), te)
         if loss < best_loss:
             best, best_loss = l2, loss
     return best
@@ -148,8 +165,7 @@ def held_back(items: list[dict], groups: np.ndarray) -> list[Wires2D]:
     out: list[Wires2D | None] = [None] * len(items)
     for g in np.unique(groups):
         train = [it for it, gi in zip(items, groups) if gi != g]
-        rows, y = _rows(train)
-        model = fit(rows, y, choose_l2(train))
+        model = _fit(train, choose_l2(train))
         for i in np.flatnonzero(groups == g):
             wires = items[i]["wires"]
             new = [dataclasses.replace(wi, confidence=float(p)) for wi, p in
@@ -264,6 +280,10 @@ def main() -> None:
     preds = held_back(items, groups)
     print_table(f"default, held-back folds ({args.folds}-fold, each data set dealt round the "
                 "folds)", report(photos, preds, REPORT_THRESHOLD))
+    f0 = np.flatnonzero(groups == 0)
+    print_table("default, fold 0 alone (never looked at this round: the detector's candidate "
+                "settings were compared on folds 1-4 only)",
+                report([photos[i] for i in f0], [preds[i] for i in f0], REPORT_THRESHOLD))
     print("\nreliability on the held-back folds (confidence bin: curves, mean confidence, "
           "fraction that are wires)")
     for r in reliability(items, preds):
@@ -288,14 +308,14 @@ def main() -> None:
         for size, row in speed().items():
             print(f"{size:10s} " + "  ".join(f"{m} {row[m]:6.2f}" for m in METHODS))
     if args.train:
-        rows, y = _rows(items)
+        y = _rows(items)[1]
         l2 = choose_l2(items)
         meta = {"trained_on": "PLD-UAV PLDM test (50), mendeley-pl (80; CC BY 4.0), TTPLA "
                 "samples (8; Apache-2.0): every candidate curve, label = half its points "
-                "within 0.0075 x diagonal of the truth",
+                "within 0.0075 x diagonal of the truth; each data set weighted alike",
                 "by": "bench/segmentation.py --train", "l2": l2, "curves": len(y),
                 "wires": int(y.sum())}
-        model = fit(rows, y, l2, meta=meta)
+        model = _fit(items, l2, meta)
         MODEL_PATH.write_text(json.dumps(model.to_json(), indent=1) + "\n")
         print(f"\nwrote {MODEL_PATH} ({len(y)} curves, {int(y.sum())} wires, L2 {l2})")
 

@@ -1,6 +1,6 @@
 """The curve classifier: the probability that a detected curve is a wire.
 
-A logistic regression on the curve's features (``seg_features.FEATURES``, each
+A logistic regression on the curve's features (``FEATURES`` of those ``seg_features`` measures, each
 standardised, plus its square so that "too wide" and "too narrow" can both count
 against a curve). The coefficients live in ``seg_confidence.json`` beside this
 file, written by ``bench/segmentation.py --train`` (which says the data it was
@@ -15,7 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .seg_features import FEATURES
+# The features the classifier reads (seg_features measures more). Left out, because on
+# the three real sets they stand for the sets, not for wires: ``polarity`` and
+# ``brightness`` (nearly every wire there is brighter than the ground below it: the fit
+# learnt "dark = no wire", false for every wire against the sky) and ``sag_frac`` (their
+# wires run nearly straight across the frame, so a sagging catenary seen from the side
+# scored 0.02 on a clean synthetic sky; how much a wire sags in a photo is the viewpoint's).
+FEATURES = ("length_frac", "span_frac", "coverage", "rms_rel", "snr", "contrast",
+            "step_ratio", "steady", "width_rel", "width_growth", "sat_excess",
+            "texture_asym", "parallel", "heuristic", "side_var", "plateau")
+CLIP_SIGMA = 3.0  # a feature beyond this many training sigmas counts as this far, no further
 
 MODEL_PATH = Path(__file__).with_name("seg_confidence.json")
 
@@ -33,7 +42,7 @@ class CurveClassifier:
         x = np.array([[r[f] for f in self.features] for r in rows], float).reshape(-1,
                                                                                      len(self.features))
         z = (x - self.mean) / self.scale
-        z = np.clip(z, -6, 6)  # a value far outside the training range decides no more
+        z = np.clip(z, -CLIP_SIGMA, CLIP_SIGMA)  # far outside the training range: no more say
         return np.hstack([z, z * z])
 
     def probability(self, rows: list[dict[str, float]]) -> np.ndarray:
@@ -53,8 +62,10 @@ class CurveClassifier:
 
 
 def fit(rows: list[dict[str, float]], labels: np.ndarray, l2: float = 1.0,
-        features: tuple[str, ...] = FEATURES, meta: dict | None = None) -> CurveClassifier:
-    """L2-regularised logistic regression by Newton's method (IRLS)."""
+        features: tuple[str, ...] = FEATURES, meta: dict | None = None,
+        weights: np.ndarray | None = None) -> CurveClassifier:
+    """L2-regularised logistic regression by Newton's method (IRLS); ``weights`` per
+    curve (mean 1), e.g. so that each data set counts alike."""
     x = np.array([[r[f] for f in features] for r in rows], float)
     mean = x.mean(0)
     scale = x.std(0)
@@ -62,13 +73,14 @@ def fit(rows: list[dict[str, float]], labels: np.ndarray, l2: float = 1.0,
     model = CurveClassifier(features, mean, scale, np.zeros(2 * len(features)), 0.0, meta or {})
     a = np.hstack([model.design(rows), np.ones((len(rows), 1))])
     y = np.asarray(labels, float)
+    sw = np.ones(len(y)) if weights is None else np.asarray(weights, float)
     beta = np.zeros(a.shape[1])
     reg = l2 * np.eye(a.shape[1])
     reg[-1, -1] = 0.0
     for _ in range(50):
         p = 1.0 / (1.0 + np.exp(-np.clip(a @ beta, -30, 30)))
-        grad = a.T @ (p - y) + reg @ beta
-        hess = (a * (p * (1 - p))[:, None]).T @ a + reg
+        grad = a.T @ (sw * (p - y)) + reg @ beta
+        hess = (a * (sw * p * (1 - p))[:, None]).T @ a + reg
         step = np.linalg.solve(hess + 1e-9 * np.eye(len(beta)), grad)
         beta -= step
         if np.max(np.abs(step)) < 1e-7:

@@ -9,10 +9,15 @@ feed the curve classifier (``seg_confidence``); the names say what each measures
 - a wire keeps its width along the curve; a painted road line seen in perspective
   widens towards the camera (``width_growth``), and is wider than a wire
   (``width_rel``: width over the photo's diagonal, in thousandths);
-- paint is saturated (yellow) or very bright and flat (``sat_excess``, ``brightness``);
+- paint is saturated (yellow) (``sat_excess``);
 - a wire spans the photo on a straight line or a shallow catenary (``span_frac``,
   ``sag_frac``, ``length_frac``) and often runs beside parallel ones (``parallel``);
-- texture on one side only (a hedge against a lawn) gives ``texture_asym``.
+- texture on one side only (a hedge against a lawn) gives ``texture_asym``;
+- a wire hangs in the air and crosses whatever lies below it, so the ground beside it
+  changes along its length (``side_var``); a painted line or a kerb keeps the same
+  asphalt or concrete beside it all the way;
+- paint has a flat top and sharp edges (``plateau``: width at 80 % of the contrast over
+  the width at 50 %, near 1), a wire's profile is the lens's blur, rounded (lower).
 """
 
 from __future__ import annotations
@@ -22,9 +27,9 @@ import numpy as np
 
 from .wires2d import Wire2D, normals_of
 
-FEATURES = ("length_frac", "span_frac", "coverage", "rms_rel", "sag_frac", "snr", "contrast",
-            "step_ratio", "steady", "width_rel", "width_growth", "sat_excess", "brightness",
-            "texture_asym", "parallel", "polarity", "heuristic")
+MEASURED = ("length_frac", "span_frac", "coverage", "rms_rel", "sag_frac", "snr", "contrast",
+           "step_ratio", "steady", "width_rel", "width_growth", "sat_excess", "brightness",
+           "texture_asym", "parallel", "polarity", "heuristic", "side_var", "plateau")
 MAX_SAMPLES = 256  # profiles per curve: enough for medians, cheap at 6000x4000
 
 
@@ -83,12 +88,21 @@ def curve_features(gray: np.ndarray, color: np.ndarray | None, wire: Wire2D,
     noise_i = 0.5 * (g[:, left].std(axis=1) + g[:, right].std(axis=1)) + 1.0
     step_i = np.abs(gl - gr)
     # width at half contrast, per profile, from the signed profile above the side level
+    # widths at 50 % and 80 % of the contrast, on the profile sampled 4x finer (quarter px)
     prof = (g - 0.5 * (gl + gr)[:, None]) * sign
-    half = prof > 0.5 * np.maximum(contrast_i, 1e-3)[:, None]
-    width_i = half[:, np.abs(offs) <= r_side - 1].sum(axis=1).astype(float)
+    inner = prof[:, np.abs(offs) <= r_side - 1]
+    pos = np.arange(0, inner.shape[1] - 1 + 1e-9, 0.25)
+    i0 = np.minimum(pos.astype(int), inner.shape[1] - 2)
+    t = pos - i0
+    fine = inner[:, i0] * (1 - t) + inner[:, i0 + 1] * t
+    peak = np.maximum(contrast_i, 1e-3)[:, None]
+    width_i = (fine > 0.5 * peak).sum(axis=1) / 4.0
+    width80_i = (fine > 0.8 * peak).sum(axis=1) / 4.0
+    level = 0.5 * (gl + gr)
+    scale_i = np.median(np.abs(contrast_i)) + 1.0
     third = max(1, n // 3)
     w_a = np.median(width_i[:third]) + 0.5
-    w_b = np.median(width_i[-third:]) + 0.5
+    w_b = np.median(width_i[-third:]) + 0.5  # + 0.5 px: a 1 px wire's width is not noise
     if color is not None and color.ndim == 3:
         s = _saturation(cv2.remap(color, xs, ys, cv2.INTER_LINEAR,
                                   borderMode=cv2.BORDER_REPLICATE).astype(np.float32))
@@ -118,7 +132,7 @@ def curve_features(gray: np.ndarray, color: np.ndarray | None, wire: Wire2D,
         "contrast": float(np.median(contrast_i)) / 255.0,
         "step_ratio": float(np.median(step_i / (np.abs(contrast_i) + step_i + 1.0))),
         "steady": float(np.mean(contrast_i > 2 * noise_i)),
-        "width_rel": 1000.0 * float(np.median(width_i) + 0.5) / diag,
+        "width_rel": 1000.0 * float(np.median(width_i)) / diag,
         "width_growth": float(abs(np.log(w_a / w_b))),
         "sat_excess": sat_excess / 255.0,
         "brightness": float(np.median(centre)) / 255.0,
@@ -126,4 +140,6 @@ def curve_features(gray: np.ndarray, color: np.ndarray | None, wire: Wire2D,
         "parallel": float(np.log1p(parallel)),
         "polarity": float(wire.polarity),
         "heuristic": float(extra.get("heuristic", wire.confidence)),
+        "side_var": float(np.median(np.abs(level - np.median(level))) / scale_i),
+        "plateau": float(np.median(width80_i / np.maximum(width_i, 0.25))),
     }

@@ -24,7 +24,6 @@ from scipy.sparse.csgraph import connected_components
 
 from .wires2d import Wire2D, Wires2D, normals_of
 
-
 CANDIDATES_PER_WIRE = 2  # the classifier sees up to twice as many curves as are reported
 
 
@@ -158,22 +157,38 @@ def _segments(pts: np.ndarray, strength: np.ndarray, sigma: np.ndarray, sign: np
               labels: np.ndarray, cfg: RidgeConfig) -> list[_Segment]:
     order = np.argsort(labels, kind="stable")
     bounds = np.flatnonzero(np.diff(labels[order])) + 1
-    out = []
+    out: list[_Segment] = []
     for group in np.split(order, bounds):
-        if len(group) < cfg.min_segment_px * 0.7:
-            continue
-        p = pts[group]
-        centre = p.mean(0)
-        cov = np.cov((p - centre).T)
-        vals, vecs = np.linalg.eigh(cov)
-        direction = vecs[:, 1]
-        along = (p - centre) @ direction
-        length = float(along.max() - along.min())
-        if length < cfg.min_segment_px or vals[0] > 4.0 + 0.02 * length:  # not thin and long
-            continue
-        out.append(_Segment(p, strength[group], sigma[group], int(np.sign(sign[group[0]])),
-                            direction, centre, length))
+        _add_segment(group, pts, strength, sigma, sign, cfg, out, split=True)
     return out
+
+
+def _add_segment(group: np.ndarray, pts: np.ndarray, strength: np.ndarray, sigma: np.ndarray,
+                 sign: np.ndarray, cfg: RidgeConfig, out: list[_Segment], split: bool) -> None:
+    """One linked component as a segment if it is thin and long. A long component too
+    curved for one line (a clean sagging wire links end to end: 40 px of sag over 600 px
+    is 140 px^2 of variance across it) is cut into pieces along its axis, each tested."""
+    if len(group) < cfg.min_segment_px * 0.7:
+        return
+    p = pts[group]
+    centre = p.mean(0)
+    cov = np.cov((p - centre).T)
+    vals, vecs = np.linalg.eigh(cov)
+    direction = vecs[:, 1]
+    along = (p - centre) @ direction
+    length = float(along.max() - along.min())
+    if length < cfg.min_segment_px:
+        return
+    if vals[0] > 4.0 + 0.02 * length:  # not thin and long
+        pieces = int(length // (4 * cfg.min_segment_px))
+        if split and pieces >= 2:
+            cut = np.linspace(along.min(), along.max() + 1e-6, pieces + 1)
+            for a, b in zip(cut[:-1], cut[1:]):
+                _add_segment(group[(along >= a) & (along < b)], pts, strength, sigma, sign, cfg,
+                             out, split=False)
+        return
+    out.append(_Segment(p, strength[group], sigma[group], int(np.sign(sign[group[0]])),
+                        direction, centre, length))
 
 
 def _fit(x: np.ndarray, y: np.ndarray, w: np.ndarray, deg: int) -> np.ndarray:
@@ -188,6 +203,11 @@ def _grow(segments: list[_Segment], diag: float, cfg: RidgeConfig) -> list[dict]
     cos_angle = np.cos(np.radians(cfg.group_angle_deg))
     dist_tol = cfg.group_distance_px * max(1.0, diag / 1000.0) ** 0.5
     max_gap = cfg.max_gap_frac * diag
+    dirs = np.array([sg.direction for sg in segments]).reshape(-1, 2)
+    pol = np.array([sg.polarity for sg in segments])
+    # a quadratic over one photo turns the curve far less than this off its seed's direction:
+    # segments beyond it are not even looked at (a speed-up only; the test below decides)
+    cos_prefilter = np.cos(np.radians(40.0))
     curves = []
     for seed in order:
         if not free[seed]:
@@ -208,8 +228,9 @@ def _grow(segments: list[_Segment], diag: float, cfg: RidgeConfig) -> list[dict]
             extent = x.max() - x.min()
             coef = _fit(x, y, np.abs(wts), 1 if extent < 0.1 * diag else 2)
             slope_dir = np.array([1.0, 0.0])
-            for j in range(len(segments)):
-                if not free[j] or segments[j].polarity != s0.polarity:
+            near = np.flatnonzero(free & (pol == s0.polarity) & (np.abs(dirs @ u) >= cos_prefilter))
+            for j in near:
+                if not free[j]:
                     continue
                 sj = segments[j]
                 xj = (sj.pts - origin) @ u
@@ -405,9 +426,10 @@ def segment_ridge(gray: np.ndarray, cfg: RidgeConfig = RidgeConfig(),
         found = _detect(small, cfg)
         sx, sy = w / small.shape[1], h / small.shape[0]
         wires = []
+        gray_f = gray.astype(np.float32) if found.wires else gray  # once, not per curve
         for wi in found.wires:
             pts = (wi.points_px + 0.5) * [sx, sy] - 0.5
-            pts, width = _refine(gray, _resample(pts, 2.0), wi.polarity,
+            pts, width = _refine(gray_f, _resample(pts, 2.0), wi.polarity,
                                  cfg.refine_radius_px * 0.5 * (sx + sy) / 2 + 1.0)
             if len(pts) < 2:
                 continue
@@ -467,7 +489,8 @@ def _refine(gray: np.ndarray, pts: np.ndarray, polarity: int, radius: float
     offs = np.arange(-r - 3, r + 4, dtype=np.float32)
     xs = (pts[:, 0:1] + normals[:, 0:1] * offs[None, :]).astype(np.float32)
     ys = (pts[:, 1:2] + normals[:, 1:2] * offs[None, :]).astype(np.float32)
-    prof = cv2.remap(gray.astype(np.float32), xs, ys, cv2.INTER_LINEAR,
+    prof = cv2.remap(gray if gray.dtype == np.float32 else gray.astype(np.float32), xs, ys,
+                     cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)
     prof = cv2.GaussianBlur(prof, (0, 0), sigmaX=0.8, sigmaY=0.01)
     sig = prof * (1 if polarity > 0 else -1)  # the wire is the maximum of `sig`

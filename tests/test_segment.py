@@ -88,14 +88,23 @@ def test_photo_without_wire_gives_none(sky_photo) -> None:
     assert int(found.strength_map().max()) == 0
 
 
-def test_real_pldm_photo_matches_its_ground_truth() -> None:
+def test_real_pldm_photos_match_their_ground_truth() -> None:
+    """Ten PLDM photos (every fifth) as `wirescan segment` reports them (confidence >= 0.5).
+
+    The shipped curve classifier was fitted on PLDM among others: its held-back-fold
+    score (ODS F 0.95) is bench/segmentation.py's; this guards against breaking it. One
+    photo alone (12) is too few: its broken third wire scores 0.49, just under the bar."""
     PLDM = shared_data("pld-uav-pldm/PLDM")
-    img = cv2.imread(str(PLDM / "test/12.jpg"))
-    gt = load_pldm_gt(str(PLDM / "test_gt/12.mat"))
-    default = best_f1([(segment(img), gt)])
-    paper = best_f1([(segment(img, SegmentConfig(method="paper")), gt)])
-    assert default.f1 > 0.8, default
-    assert default.f1 > paper.f1 + 0.3
+    names = sorted((p.stem for p in (PLDM / "test").glob("*.jpg")), key=int)[::5]
+    default, paper = [], []
+    for name in names:
+        img = cv2.imread(str(PLDM / f"test/{name}.jpg"))
+        gt = load_pldm_gt(str(PLDM / f"test_gt/{name}.mat"))
+        default.append((segment(img), gt))
+        paper.append((segment(img, SegmentConfig(method="paper")), gt))
+    d, p = best_f1(default, np.array([0.0])), best_f1(paper)
+    assert d.f1 > 0.85, d  # measured 0.92
+    assert d.f1 > p.f1 + 0.3, (d, p)
 
 
 def test_scoring_is_honest() -> None:

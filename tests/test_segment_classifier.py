@@ -1,0 +1,105 @@
+"""The curve measurements and the curve classifier behind `default`'s confidence."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from process.seg_confidence import FEATURES, fit, load
+from process.seg_features import curve_features
+from process.segment import SegmentConfig, segment
+from process.segment_ridge import RidgeConfig
+from process.wires2d import Wire2D, normals_of
+
+H, W = 400, 600
+
+
+def _ground(seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.clip(120 + rng.normal(0, 4, (H, W)), 0, 255).astype(np.float32)
+
+
+def _horizontal(y: float, width_px: float, polarity: int = -1) -> Wire2D:
+    pts = np.column_stack([np.arange(20, W - 20, 1.0), np.full(W - 40, y)])
+    return Wire2D(0, pts, normals_of(pts), 0.5, width_px, polarity)
+
+
+def _features(img: np.ndarray, wire: Wire2D) -> dict[str, float]:
+    gray = np.clip(img, 0, 255).astype(np.uint8)
+    return curve_features(gray, cv2.cvtColor(gray, cv2.COLOR_GRAY2BGR), wire, [wire], {})
+
+
+def test_a_thin_line_is_two_sided_and_a_step_is_not() -> None:
+    line = _ground()
+    line[199:201] -= 60  # a dark 2 px wire
+    line = cv2.GaussianBlur(line, (0, 0), 0.8)
+    step = _ground()
+    step[200:] += 60  # a kerb: brighter below, the same above
+    f_line = _features(line, _horizontal(199.5, 2.0))
+    f_step = _features(step, _horizontal(199.5, 2.0))
+    assert set(f_line) >= set(FEATURES)
+    assert f_line["step_ratio"] < 0.15, f_line
+    assert f_step["step_ratio"] > 0.4, f_step
+    assert f_line["snr"] > f_step["snr"]
+
+
+def test_a_painted_stripe_widens_and_has_a_flat_top() -> None:
+    paint = _ground(1)
+    for x in range(W):  # a bright stripe widening from 6 to 16 px (perspective)
+        half = 3 + 5 * x / W
+        paint[int(round(200 - half)):int(round(200 + half)), x] += 90
+    wire = _ground(1)
+    wire[199:202] += 90
+    wire = cv2.GaussianBlur(wire, (0, 0), 1.2)
+    f_paint = _features(paint, _horizontal(199.5, 11.0, +1))
+    f_wire = _features(wire, _horizontal(200.0, 3.0, +1))
+    assert f_paint["width_growth"] > 0.5, f_paint
+    assert f_wire["width_growth"] < 0.2, f_wire
+    assert f_paint["plateau"] > f_wire["plateau"] + 0.2, (f_paint["plateau"], f_wire["plateau"])
+
+
+def test_fit_recovers_a_known_logistic_model() -> None:
+    rng = np.random.default_rng(3)
+    x = rng.normal(0, 1, (4000, 2))
+    y = (rng.random(4000) < 1 / (1 + np.exp(-(2.0 * x[:, 0] - 1.0 * x[:, 1])))).astype(float)
+    rows = [{"a": a, "b": b} for a, b in x]
+    model = fit(rows, y, l2=0.1, features=("a", "b"))
+    p = model.probability(rows)
+    truth = 1 / (1 + np.exp(-(2.0 * x[:, 0] - 1.0 * x[:, 1])))
+    assert np.abs(p - truth).mean() < 0.03
+    # calibrated: in each probability decile the share of positives matches
+    for lo in np.arange(0, 1, 0.2):
+        m = (p >= lo) & (p < lo + 0.2)
+        assert abs(y[m].mean() - p[m].mean()) < 0.06
+
+
+def test_shipped_model_says_what_it_was_trained_on() -> None:
+    model = load()
+    assert model is not None, "process/seg_confidence.json: run bench/segmentation.py --train"
+    assert "bench/segmentation.py" in model.meta["by"]
+    assert "TTPLA" in model.meta["trained_on"] and model.meta["curves"] > 100
+    assert len(model.coef) == 2 * len(model.features) and set(model.features) <= set(FEATURES)
+
+
+def test_fallback_and_classifier_both_find_dark_wires_on_sky() -> None:
+    """Three sagging dark wires on a sky gradient, a photo no model was fitted on."""
+    rng = np.random.default_rng(7)
+    sky = np.tile(np.linspace(200, 160, H, dtype=np.float32)[:, None], (1, W))
+    sky += rng.normal(0, 2, sky.shape).astype(np.float32)
+    x = np.arange(W, dtype=np.float32)
+    truth = []
+    for y0 in (100.0, 200.0, 300.0):
+        y = y0 + 40 * ((x - W / 2) / (W / 2)) ** 2
+        pts = np.round(np.column_stack([x, y]) * 16).astype(np.int32)
+        cv2.polylines(sky, [pts], False, 90.0, 2, cv2.LINE_AA, shift=4)
+        truth.append(np.column_stack([x, y]))
+    img = cv2.cvtColor(np.clip(sky, 0, 255).astype(np.uint8), cv2.COLOR_GRAY2BGR)
+    for classify in (True, False):
+        found = segment(img, SegmentConfig(ridge=RidgeConfig(classify=classify))).wires
+        assert len(found) == 3, (classify, [w.confidence for w in found])
+        for t in truth:
+            d = [np.median(np.min(np.linalg.norm(w.points_px[:, None] - t[None, ::4], axis=2),
+                                  axis=1)) for w in found]
+            assert min(d) < 1.5
+        if classify:
+            assert min(w.confidence for w in found) > 0.5
