@@ -154,15 +154,9 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
                 c = _pair_cost(cast_sz[a][k], trees[b][k], cast_sz[b][k], trees[a][k], cfg)
                 if np.isfinite(c):
                     cost[a, b, k] = cost[b, a, k] = c * 0.5 * (scale[a][k] + scale[b][k])
-    # the sweep's planes lie ~10 % of the depth apart: a pair of one wire seen over a long
-    # baseline agrees only near its own plane and scores several px on the planes either
-    # side of it, while two different wires seen from neighbouring photos can agree on some
-    # plane within a px (random-5: true pairs 3.1 px on the sweep, pairs of two wires
-    # crossing in the image 1.1 px). Each pair that could be grouped gets its agreement
-    # between the sweep's planes, so the grouping takes the pairs in the order they agree.
-    best = _refined_best(curves, cost, base, dists, state, cam_of, camera, cfg, 2.0 * tol)
+    best = cost.min(axis=2)
 
-    groups = _group(curves, cost, cast_sz, tol, best)
+    groups = _group(curves, cost, cast_sz, tol)
     out = Association([], [], phi)
     kept = []
     for g in groups:
@@ -197,77 +191,11 @@ def _pair_cost(sz_a, tree_b, sz_b, tree_a, cfg: AssociationConfig) -> float:
     return float(np.median(np.concatenate([da, db])))
 
 
-def _refined_best(curves: list[Curve], cost: np.ndarray, base: float, dists: np.ndarray,
-                  state: State,
-                  cam_of: dict[int, int], camera: CameraModel, cfg: AssociationConfig,
-                  limit_px: float) -> np.ndarray:
-    """Each pair's best agreement (px) over every plane, not only the sweep's: for the
-    pairs under ``limit_px`` on the sweep, a golden-section search over the depth between
-    the sweep planes either side of their best one."""
-    best = cost.min(axis=2)
-    lines: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, float]] = {}
-
-    def line(i: int):
-        # a ray's point on the plane at distance d from the camera: c + d * (ray / (ray . n))
-        if i not in lines:
-            cam = cam_of[curves[i].seq]
-            d_world = curves[i].rays @ state.R[cam].T
-            with np.errstate(divide="ignore", invalid="ignore"):
-                dirn = d_world / (d_world @ state.normal)[:, None]
-            ok = np.all(np.isfinite(dirn), axis=1) & (d_world @ state.normal > 0)
-            c = state.c[cam]
-            lines[i] = (np.array([c @ state.along, c[2]]),
-                        np.column_stack([dirn @ state.along, dirn[:, 2]]), ok,
-                        float(state.normal @ c))
-        return lines[i]
-
-    def at(i: int, offset: float) -> tuple[np.ndarray | None, float]:
-        c_sz, v, ok, n_c = line(i)
-        d = offset - n_c
-        if d <= 0 or ok.sum() < 2:
-            return None, d
-        return c_sz + d * v[ok], d
-
-    def pair(a: int, b: int, log_d: float) -> float:
-        offset = base + float(np.exp(log_d))
-        sa, da = at(a, offset)
-        sb, db = at(b, offset)
-        if sa is None or sb is None:
-            return np.inf
-        c = _pair_cost(sa, cKDTree(sb), sb, cKDTree(sa), cfg)
-        return c * 0.5 * camera.focal_px * (1.0 / da + 1.0 / db)
-
-    gold = 0.5 * (np.sqrt(5.0) - 1.0)
-    log_dists = np.log(dists)
-    n = len(curves)
-    for a in range(n):
-        for b in range(a + 1, n):
-            if not best[a, b] < limit_px:
-                continue
-            k = int(np.argmin(cost[a, b]))
-            lo, hi = log_dists[max(k - 1, 0)], log_dists[min(k + 1, len(dists) - 1)]
-            # 12 steps shrink the bracket (two sweep steps) 300-fold: to ~0.1 % of the depth
-            x1, x2 = hi - gold * (hi - lo), lo + gold * (hi - lo)
-            f1, f2 = pair(a, b, x1), pair(a, b, x2)
-            for _ in range(12):
-                if f1 <= f2:
-                    hi, x2, f2 = x2, x1, f1
-                    x1 = hi - gold * (hi - lo)
-                    f1 = pair(a, b, x1)
-                else:
-                    lo, x1, f1 = x1, x2, f2
-                    x2 = lo + gold * (hi - lo)
-                    f2 = pair(a, b, x2)
-            best[a, b] = best[b, a] = min(best[a, b], f1, f2)
-    return best
-
-
-def _group(curves: list[Curve], cost: np.ndarray, cast_sz, tol: float,
-           best: np.ndarray | None = None) -> list[list[int]]:
+def _group(curves: list[Curve], cost: np.ndarray, cast_sz, tol: float
+           ) -> list[list[int]]:
     """Greedy grouping, best pairs first; a group must agree on one common plane."""
     n = len(curves)
-    if best is None:
-        best = cost.min(axis=2)
+    best = cost.min(axis=2)
     group_of = list(range(n))
     members: dict[int, list[int]] = {i: [i] for i in range(n)}
     order = sorted((best[a, b], a, b) for a in range(n) for b in range(a + 1, n)
