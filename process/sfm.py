@@ -149,6 +149,11 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
     if _reusable(workdir / "matches.key", matches_key, db):
         progress(f"SfM matches of {len(pairs)} pairs: kept from the last run")
     else:
+        import pycolmap
+
+        with pycolmap.Database.open(str(db)) as d:  # another pair set: none of the old
+            d.clear_matches()
+            d.clear_two_view_geometries()
         match_pairs(db, pair_names, cfg, progress, how)
         (workdir / "matches.key").write_text(matches_key)
     stats["matching_s"] = time.monotonic() - t

@@ -50,6 +50,16 @@ def test_progress_per_photo_and_pair_then_reuse(tmp_path: Path) -> None:
     assert any(s.startswith("SfM matches of 6 pairs: kept") for s in again)
     assert not any(isinstance(u, Update) and u.stage == "SfM features" for u in again)
 
+    fewer, _ = _run(tmp_path, SfmConfig(max_num_features=2000, matching="sequential",
+                                        sequential_overlap=1))  # other pairs, same SIFT
+    assert any(s.startswith("SfM features of 4 photos: kept") for s in fewer)
+    assert ("SfM matching", 3, 3) in [(u.stage, u.done, u.total) for u in fewer
+                                      if isinstance(u, Update)]
+    import pycolmap
+
+    with pycolmap.Database.open(str(tmp_path / "database.db")) as d:
+        assert len(d.read_all_matches()[0]) == 3  # the other run's pairs are gone
+
     other, _ = _run(tmp_path, SfmConfig(max_num_features=1000))  # another SIFT option
     assert not any("kept from the last run" in s for s in other)
     assert ("SfM features", 4, 4) in [(u.stage, u.done, u.total) for u in other
