@@ -11,7 +11,13 @@ the ratio of the sigmas):
   (``sigma_wire_px``);
 - every SfM observation against its point re-triangulated from the current
   cameras, as in the paper's eps_P (``sigma_point_px``, by default the SfM's
-  own mean reprojection error);
+  own mean reprojection error); by default (``points = "marginal"``) as the
+  quadratic form those residuals make in the camera increments once the points
+  are marginalised out (:mod:`process.point_marginal`): a handful of rows with a
+  constant Jacobian, so that the cost of refining the cameras no longer grows
+  with the points, and the finite-difference Jacobian of the other rows (each one
+  camera and the shared unknowns) takes the same few evaluations whatever the
+  number of cameras;
 - every camera against its pose prior from the log (the prior's sigmas).
 
 Robustness is set per kind of residual: the priors are Gaussian (no loss);
