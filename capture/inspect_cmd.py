@@ -113,7 +113,9 @@ def format_text(s: dict[str, Any]) -> str:
         add(f"Camera mount: DAMAGED, not used: {m['damaged']}")
     pr = s["priors"]
     add("")
-    add(f"Pose priors ({pr['count']}):       median     worst")
+    stale = pr.get("stale", 0)
+    add(f"Pose priors ({pr['count']}" + (f", {stale} STALE: telemetry had stopped"
+                                         if stale else "") + "):       median     worst")
     for key, label in (("position_sigma_horizontal_m", "position sigma horiz m"),
                        ("position_sigma_vertical_m", "position sigma vert m"),
                        ("attitude_sigma_deg", "attitude sigma deg"),
