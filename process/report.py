@@ -492,7 +492,7 @@ def write_report(out: Path, rec, reconstruction: dict, assessment=None,
             + "<h2>Wires</h2>" + _wires_html(data)
             + "<h2>Warnings</h2>" + _warnings_html(data["warnings"])
             + "<h2>Views</h2>" + _views(rec, a)
-            + "<h2>Sag and clearance profiles</h2>" + _profiles(rec, a, opts.clearance_min_m)
+            + "<h2>Sag profiles and clearance</h2>" + _profiles(rec, a, opts.clearance_min_m)
             + "<h2>Optimisation (the paper's Table I)</h2>" + table1
             + "<h2>Photos</h2>" + _photos_html(images, out, opts.report_assets, True)
             + "<h2>Configuration</h2>" + config_words(rec.config, extra)
