@@ -25,7 +25,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("process", help="reconstruct the wires of a flight log in 3D",
                        description="Segment the wires in every photo, recover the cameras by "
                        "SfM, fit each wire into its vertical plane and a catenary, and write "
-                       "reconstruction.json, wires.geojson, wires.las, wires.ply, report.html.")
+                       "reconstruction.json, wires.geojson (+ doubtful_wires.geojson), wires.las "
+                       "(LAS 1.4 with its CRS), wires.kml, wires.ply, clearance.geojson, colmap/ "
+                       "and report.html (also when the run ends in an error).")
     p.add_argument("log", metavar="FLIGHT.mcap|PHOTO_DIR",
                    help="a flight log, or a folder of photos (imported into OUT/flight.mcap "
                    "first, as `wirescan import` does)")
