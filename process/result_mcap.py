@@ -9,12 +9,15 @@ photo, lifetime 0 = shown for the whole flight when opened with the log):
 - ``sfm_points``: the SfM points as small cubes (at most ``MAX_CUBES``);
 - ``clearance/<i>/<k>``: each clearance violation as a red line strip.
 
+A ``wirescan-result`` metadata record names the frame, its origin and the heights.
+
 The SfM points also go whole as a ``foxglove.PointCloud`` on
 ``/result/sfm_points``.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -147,6 +150,13 @@ def write_result_mcap(path: Path, rec, a) -> Path:
     stamp = min((p.stamp_ns for p in photos), default=0)
     with open(path, "wb") as f:
         w = Writer(f)
+        o = rec.origin
+        w.add_metadata("wirescan-result", {
+            "frame": "enu (east, north, up; metres)",
+            "origin": "" if o is None else json.dumps({"lat_deg": o.lat_deg, "lon_deg": o.lon_deg,
+                                                       "alt_m": o.alt_m}),
+            "vertical_datum": "local enu only" if a.georef is None else a.georef.height_text(),
+            "log": Path(rec.log_path).name})
         w.write_message("/result/scene", scene_update(rec, a, stamp), log_time=stamp,
                         publish_time=stamp)
         if rec.sfm_points is not None and len(rec.sfm_points):

@@ -210,6 +210,10 @@ def test_result_mcap_decodes_with_foxglove_schemas(result) -> None:
     assert cam.points[0].x == pytest.approx(rec.solution.state.c[0][0])
     assert len(ents["sfm_points"].cubes) == len(rec.sfm_points)
     assert any(k.startswith("clearance/0/") for k in ents)
+    with open(paths["mcap"], "rb") as f:
+        meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    assert "EGM96" in meta["wirescan-result"]["vertical_datum"]
+    assert json.loads(meta["wirescan-result"]["origin"])["lat_deg"] == pytest.approx(43.7201)
     name, cloud = msgs["/result/sfm_points"]
     assert name == "foxglove.PointCloud"
     xyz = np.frombuffer(cloud.data, "<f4").reshape(-1, 3)
