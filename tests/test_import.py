@@ -421,3 +421,60 @@ def test_camera_file_of_another_size_is_one_line(tmp_path, capfd):
                "--camera", str(toml)])
     err = capfd.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "unknown key" in err[0]
+
+
+def _ulog_with_camera_capture(dst: Path, rows: list[tuple]) -> None:
+    """The real PX4 sample plus camera_capture messages (PX4's own message definition),
+    written by pyulog's ULog.write_ulog."""
+    ulog = ULog(str(ULG))
+    spec = [("timestamp", "uint64_t"), ("timestamp_utc", "uint64_t"), ("seq", "uint32_t"),
+            ("lat", "double"), ("lon", "double"), ("alt", "float"),
+            ("ground_distance", "float"), ("q[0]", "float"), ("q[1]", "float"),
+            ("q[2]", "float"), ("q[3]", "float"), ("result", "int8_t")]
+    ulog._message_formats["camera_capture"] = ULog.MessageFormat(
+        b"camera_capture:uint64_t timestamp;uint64_t timestamp_utc;uint32_t seq;double lat;"
+        b"double lon;float alt;float ground_distance;float[4] q;int8_t result;", None)
+    d = object.__new__(ULog.Data)
+    d.multi_id, d.name, d.timestamp_idx = 0, "camera_capture", 0
+    d.msg_id = max(x.msg_id for x in ulog.data_list) + 1
+    d.field_data = [ULog._FieldData(n, t) for n, t in spec]
+    dtypes = {"uint64_t": np.uint64, "uint32_t": np.uint32, "double": np.float64,
+              "float": np.float32, "int8_t": np.int8}
+    cols = list(zip(*rows))
+    d.data = {n: np.array(c, dtypes[t]) for (n, t), c in zip(spec, cols)}
+    ulog._data_list.append(d)
+    ulog.write_ulog(str(dst))
+
+
+def test_ulog_camera_capture_gives_the_priors(tmp_path):
+    """The sample has no camera_capture: three are added with pyulog's writer; three photos
+    with no time of their own pair with them in order, each prior the capture's own
+    position and attitude (q: w, x, y, z, NED), on the log's UTC."""
+    _need(ULG)
+    start = ULog(str(ULG), message_name_filter_list=[]).start_timestamp
+    qs = [(0.9659258, 0.0, 0.0, 0.258819), (0.9238795, 0.0, 0.0382683, 0.3826834),
+          (1.0, 0.0, 0.0, 0.0)]
+    rows = [(start + 4_000_000 * (i + 1), 0, i, 47.3977 + i * 1e-5, 8.5456, 490.0 + i, 0.0,
+             *q, 1) for i, q in enumerate(qs)]
+    ulg = tmp_path / "with_capture.ulg"
+    _ulog_with_camera_capture(ulg, rows)
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    for i in range(3):
+        (folder / f"P{i}.jpg").write_bytes(_jpeg(seed=i))
+    res = import_photos([folder], tmp_path / "f.mcap", ImportOptions(
+        log=ulg, camera_toml=_camera_toml(tmp_path)))
+    assert res.placed == 3 and "paired in order" in res.clock, (res.lines, res.clock)
+    g = ULog(str(ULG), message_name_filter_list=["vehicle_gps_position"]).get_dataset(
+        "vehicle_gps_position").data
+    ok = g["time_utc_usec"] > 0
+    off_us = np.median(g["time_utc_usec"][ok].astype(float) - g["timestamp"][ok])
+    for ref, row in zip(FlightLog.open(tmp_path / "f.mcap").iter_photos(), rows):
+        rec = ref.capture
+        assert rec.stamp_ns == pytest.approx((row[0] + off_us) * 1000, abs=1000)
+        assert (rec.lat_deg, rec.lon_deg, rec.alt_m) == pytest.approx(
+            (row[3], row[4], row[5]), abs=1e-7)
+        w, x, y, z = row[7:11]
+        expect = R_ENU_NED @ quat_to_matrix((x, y, z, w)) @ R_BODY_CAMERA_FORWARD
+        assert np.allclose(quat_to_matrix(rec.q_enu_camera_xyzw), expect, atol=1e-6)
+        assert rec.extra["event"] == "camera_capture"

@@ -321,7 +321,8 @@ def _read_ulog(path: Path) -> LogTrack:
             att.append((int(t), np.array([x, y, z, w], float)))
     events = []
     cc = data.get("camera_capture")
-    if cc is not None:
+    if cc is not None:  # q (w, x, y, z, NED): PX4 logs the vehicle's attitude there unless a
+        # gimbal reports its own; taken as the vehicle's, through the [mount]
         for i, t in enumerate(t_ns(cc["timestamp"])):
             q = (float(cc["q[1]"][i]), float(cc["q[2]"][i]), float(cc["q[3]"][i]),
                  float(cc["q[0]"][i]))
