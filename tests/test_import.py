@@ -478,3 +478,58 @@ def test_ulog_camera_capture_gives_the_priors(tmp_path):
         expect = R_ENU_NED @ quat_to_matrix((x, y, z, w)) @ R_BODY_CAMERA_FORWARD
         assert np.allclose(quat_to_matrix(rec.q_enu_camera_xyzw), expect, atol=1e-6)
         assert rec.extra["event"] == "camera_capture"
+
+
+def test_tlog_camera_feedback_gives_the_priors(tmp_path):
+    """A tlog (8-byte big-endian UNIX microseconds, then the MAVLink 2 packet, as ground
+    stations record it; packets encoded by pymavlink) with CAMERA_FEEDBACK: photos whose
+    camera clock runs 2.5 s behind pair with the feedback in order, each prior the
+    feedback's own position and attitude."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    t0 = 1_780_000_000.0
+    out = bytearray()
+
+    def put(t: float, msg) -> None:
+        out.extend(struct.pack(">Q", int(t * 1e6)) + msg.pack(mav))
+
+    lat0, lon0 = 46.5191, 6.5668
+    for k in range(300):  # 10 Hz, 30 s
+        t = t0 + k * 0.1
+        put(t, mavlink.MAVLink_gps_raw_int_message(int(t * 1e6), 3, int(lat0 * 1e7),
+                                                   int(lon0 * 1e7), 500_000, 120, 200, 0, 0,
+                                                   12))
+        put(t, mavlink.MAVLink_global_position_int_message(
+            k * 100, int((lat0 + k * 1e-6) * 1e7), int(lon0 * 1e7), 500_000 + k * 10, 0, 0,
+            0, 0, 0))
+        put(t, mavlink.MAVLink_attitude_message(k * 100, 0.01, -0.02, 1.0 + k * 1e-3, 0, 0, 0))
+    shutters = [t0 + 3.0 + 5.0 * i for i in range(5)]
+    feedback = []
+    for i, t in enumerate(shutters):
+        fb = mavlink.MAVLink_camera_feedback_message(
+            int(t * 1e6), 1, 0, i + 1, int((lat0 + i * 4e-5) * 1e7), int((lon0 + 1e-5) * 1e7),
+            503.0 + i, 3.0 + i, 2.0 - i, -4.0 + i, 60.0 + 5 * i, 4.5, 0)
+        feedback.append(fb)
+        put(t + 0.05, fb)  # heard 50 ms after the shutter
+    tlog = tmp_path / "flight.tlog"
+    tlog.write_bytes(bytes(out))
+    folder = tmp_path / "photos"
+    folder.mkdir()
+    for i, t in enumerate(shutters):
+        exif = exif_bytes(stamp_ns=int((t - 2.5) * 1e9), lat_deg=0.0, lon_deg=0.0, alt_m=0.0,
+                          h_error_m=None, focal_mm=4.0, px_per_mm=12.0, width=64, height=48)
+        (folder / f"IMG_{i:04d}.jpg").write_bytes(with_metadata(_jpeg(seed=i), exif, None))
+    res = import_photos([folder], tmp_path / "f.mcap", ImportOptions(log=tlog))
+    assert res.placed == 5 and "paired in order" in res.clock, (res.lines, res.clock)
+    offset = float(res.clock.split("=")[1].split("s")[0])
+    assert offset == pytest.approx(2.55, abs=1e-3)  # 2.5 s clock + 50 ms link delay
+    for ref, fb in zip(FlightLog.open(tmp_path / "f.mcap").iter_photos(), feedback):
+        rec = ref.capture
+        assert (rec.lat_deg, rec.lon_deg, rec.alt_m) == pytest.approx(
+            (fb.lat / 1e7, fb.lng / 1e7, fb.alt_msl), abs=1e-7)
+        R_ned_body = euler_to_matrix(*np.radians([fb.roll, fb.pitch, fb.yaw]))
+        assert np.allclose(quat_to_matrix(rec.q_enu_camera_xyzw),
+                           R_ENU_NED @ R_ned_body @ R_BODY_CAMERA_FORWARD, atol=1e-6)
+        assert rec.extra["event"] == "CAMERA_FEEDBACK" and rec.extra["event_index"] == fb.img_idx
+        assert rec.position_sigma_m[0] == pytest.approx(1.2 * 1.5)  # eph 1.20 x 1.5 m
