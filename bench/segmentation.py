@@ -231,9 +231,9 @@ def reliability(items: list[dict], preds: list[Wires2D], bins: int = 10) -> list
     return rows + [("brier", brier)]
 
 
-def print_table(title: str, scores: dict[str, dict]) -> None:
+def print_table(title: str, scores: dict[str, dict], fixed: float = REPORT_THRESHOLD) -> None:
     print(f"\n{title}")
-    print(f"{'data':9s} {'ODS P':>6s} {'R':>6s} {'F':>6s} {'thr':>5s} | {'@0.5 P':>6s} "
+    print(f"{'data':9s} {'ODS P':>6s} {'R':>6s} {'F':>6s} {'thr':>5s} | {f'@{fixed:g} P':>6s} "
           f"{'R':>6s} {'F':>6s} | TTPLA cables found/labelled, curves (off any cable; worst photo)")
     for ds, r in scores.items():
         o, f = r["ods"], r["fixed"]
@@ -245,16 +245,62 @@ def print_table(title: str, scores: dict[str, dict]) -> None:
         print(line)
 
 
-def speed() -> dict[str, dict[str, float]]:
+def simulated(seeds: tuple[int, ...], max_megapixels: float = 3.0
+              ) -> dict[str, tuple[int, int, int, int]]:
+    """Photos from the simulator's randomised scene family (sim/random_scene.py; seeds no
+    fit has seen), one mid-survey photo per seed: per method (true wires in view, found
+    within 2 px median, curves off every true wire, photos)."""
+    from scipy.spatial import cKDTree
+
+    from sim.random_scene import random_scene
+    from sim.render import Renderer
+    from sim.scene import cap_megapixels
+    from sim.trajectory import Trajectory
+    from sim.world import build_world
+    from sim.world_flight import camera_model
+
+    rows = {m: [0, 0, 0, 0] for m in METHODS}
+    for seed in seeds:
+        # wires as many px wide as at full size (at 3 MP they would be ~0.4 px otherwise)
+        scene = cap_megapixels(random_scene(seed), max_megapixels, keep_wire_px=True)
+        world = build_world(scene)
+        camera = camera_model(scene)
+        traj = Trajectory(world, scene.seed)
+        t = traj.photo_times_s[len(traj.photo_times_s) // 2]
+        pose = traj.camera_pose(t)
+        img = Renderer(world, camera).render(pose)
+        truth = []
+        for wire in world.wires:
+            uv, front = camera.project(pose, wire.points_enu_m)
+            ok = front & camera.in_image(np.nan_to_num(uv, nan=-1e9))
+            if ok.sum() > 20:
+                dense = [np.linspace(a, b, int(np.ceil(np.linalg.norm(b - a) / 0.25)) + 1)
+                         for a, b in zip(uv[ok][:-1], uv[ok][1:])]
+                truth.append(cKDTree(np.vstack(dense)))
+        for m in METHODS:
+            found = segment(img, SegmentConfig(method=m)).wires
+            med = [[float(np.median(tr.query(w.points_px)[0])) for tr in truth] for w in found]
+            rows[m][0] += len(truth)
+            rows[m][1] += len({int(np.argmin(d)) for d in med if d and min(d) < 2.0})
+            rows[m][2] += sum(1 for d in med if not d or min(d) >= 2.0)
+            rows[m][3] += 1
+    return {m: tuple(r) for m, r in rows.items()}
+
+
+def speed() -> dict[str, dict[str, tuple[float, float]]]:
+    """(wall seconds, CPU seconds of this process) per photo: the best of 2 runs."""
     src = cv2.imread(str(Path(load(("ttpla",))[0].path)))
-    out: dict[str, dict[str, float]] = {}
+    out: dict[str, dict[str, tuple[float, float]]] = {}
     for w, h in ((540, 360), (3840, 2160), (6000, 4000)):
         img = cv2.resize(src, (w, h), interpolation=cv2.INTER_CUBIC)
         out[f"{w}x{h}"] = {}
         for m in METHODS:
-            t = time.perf_counter()
-            segment(img, SegmentConfig(method=m))
-            out[f"{w}x{h}"][m] = time.perf_counter() - t
+            runs = []
+            for _ in range(2):
+                t, c = time.perf_counter(), time.process_time()
+                segment(img, SegmentConfig(method=m))
+                runs.append((time.perf_counter() - t, time.process_time() - c))
+            out[f"{w}x{h}"][m] = min(runs)
     return out
 
 
@@ -263,6 +309,9 @@ def main() -> None:
     ap.add_argument("--folds", type=int, default=5)
     ap.add_argument("--no-speed", action="store_true")
     ap.add_argument("--no-paper", action="store_true", help="skip the paper method's scores")
+    ap.add_argument("--sim", type=int, default=4, metavar="N",
+                    help="photos from N random simulator scenes (0: none)")
+    ap.add_argument("--sim-first-seed", type=int, default=1001)
     ap.add_argument("--train", action="store_true",
                     help="fit the shipped classifier on all three sets, write "
                     "process/seg_confidence.json")
@@ -275,7 +324,7 @@ def main() -> None:
         if w.length_px >= RidgeConfig().fallback_min_length_frac * np.hypot(
             it["wires"].width, it["wires"].height)]) for it in items]
     print_table("default, classical fallback (heuristic score, classifier off; report at the "
-                "old 0.11)", report(photos, heuristic, 0.11))
+                "old 0.11)", report(photos, heuristic, 0.11), 0.11)
     groups = folds_of(items, args.folds)
     preds = held_back(items, groups)
     print_table(f"default, held-back folds ({args.folds}-fold, each data set dealt round the "
@@ -298,15 +347,27 @@ def main() -> None:
     if not args.no_paper:
         paper = [segment(p.image(), SegmentConfig(method="paper")) for p in photos]
         print_table("paper (nothing fitted; confidence = track length / width)",
-                    report(photos, paper, 0.0))
+                    report(photos, paper, 0.0), 0.0)
+    if args.sim:
+        seeds = tuple(range(args.sim_first_seed, args.sim_first_seed + args.sim))
+        print(f"\nsimulator, randomised scene family (sim world --random), seeds {seeds[0]}-"
+              f"{seeds[-1]}, one photo each at <= 3 MP (wires kept as wide in px as at full size); "
+              "no fit saw them")
+        for m, (true, found, false, n) in simulated(seeds).items():
+            print(f"{m:10s} wires in view {true}, found {found}, curves off every wire {false}"
+                  f" ({n} photos)")
     secs = {ds: np.mean([it["seconds"] for it in items if it["photo"].dataset == ds])
             for ds in ("pldm", "mendeley", "ttpla")}
     print("\ncandidate detection, mean seconds per photo: " +
           ", ".join(f"{k} {v:.2f}" for k, v in secs.items()))
     if not args.no_speed:
-        print("\nseconds per photo (one TTPLA photo resized; 2 cores shared)")
+        import os
+
+        print(f"\nseconds per photo, wall (CPU), best of 2 (one TTPLA photo resized; 2 cores "
+              f"shared by other work: load average {os.getloadavg()[0]:.1f})")
         for size, row in speed().items():
-            print(f"{size:10s} " + "  ".join(f"{m} {row[m]:6.2f}" for m in METHODS))
+            print(f"{size:10s} " + "  ".join(f"{m} {row[m][0]:6.2f} ({row[m][1]:5.2f})"
+                                            for m in METHODS))
     if args.train:
         y = _rows(items)[1]
         l2 = choose_l2(items)

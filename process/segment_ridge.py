@@ -84,29 +84,29 @@ def ridge_response(gray: np.ndarray, cfg: RidgeConfig
         hxx = cv2.Sobel(g, cv2.CV_32F, 2, 0, ksize=3)
         hyy = cv2.Sobel(g, cv2.CV_32F, 0, 2, ksize=3)
         hxy = cv2.Sobel(g, cv2.CV_32F, 1, 1, ksize=3)
+        # eigenvalues half +- root; the one of larger magnitude ("big", the curvature across
+        # the line) has the sign of `half`, and |big| - |small| = 2 min(|half|, root)
         half = 0.5 * (hxx + hyy)
-        root = np.sqrt(0.25 * (hxx - hyy) ** 2 + hxy * hxy)
-        l1, l2 = half + root, half - root  # l1 >= l2
-        big = np.where(np.abs(l1) >= np.abs(l2), l1, l2)  # curvature across the line
-        small = np.where(np.abs(l1) >= np.abs(l2), l2, l1)
-        resp = (np.abs(big) - np.abs(small)) * (s ** 1.5)
-        signed = np.where(big < 0, resp, -resp)  # bright line: negative curvature
+        root = cv2.sqrt(0.25 * (hxx - hyy) ** 2 + hxy * hxy)
+        sign_half = np.where(half >= 0, np.float32(1), np.float32(-1))
+        big = half + sign_half * root
+        signed = (-2.0 * s ** 1.5) * sign_half * np.minimum(np.abs(half), root)
         if cfg.polarity == "dark":
-            signed = np.minimum(signed, 0)
+            np.minimum(signed, 0, out=signed)
         elif cfg.polarity == "bright":
-            signed = np.maximum(signed, 0)
+            np.maximum(signed, 0, out=signed)
         better = np.abs(signed) > np.abs(best)
         # eigenvector of `big`: (big - hyy, hxy) or (hxy, big - hxx)
-        ax, ay = big - hyy, hxy
-        bx, by = hxy, big - hxx
-        use_a = ax * ax + ay * ay >= bx * bx + by * by
-        vx = np.where(use_a, ax, bx)
-        vy = np.where(use_a, ay, by)
-        norm = np.sqrt(vx * vx + vy * vy) + 1e-12
-        best = np.where(better, signed, best)
-        nx = np.where(better, vx / norm, nx)
-        ny = np.where(better, vy / norm, ny)
-        sig = np.where(better, s, sig)
+        ax = big - hyy
+        bx = big - hxx
+        use_a = ax * ax >= bx * bx  # |(ax, hxy)| >= |(hxy, bx)|
+        vx = np.where(use_a, ax, hxy)
+        vy = np.where(use_a, hxy, bx)
+        norm = cv2.sqrt(vx * vx + vy * vy) + np.float32(1e-12)
+        np.copyto(best, signed, where=better)
+        np.copyto(nx, vx / norm, where=better)
+        np.copyto(ny, vy / norm, where=better)
+        sig[better] = s
     return best, nx, ny, sig
 
 
