@@ -99,17 +99,25 @@ def bench(scene, out: Path, threshold: float | None) -> dict:
     try:
         rec = reconstruct(log, out / "work", progress=lambda s: None)
     except ProcessError as exc:
-        return {"scene": scene.name, "error": str(exc)}
-    row = measure(rec, scene, json.loads(truth_path.read_text()), threshold)
-    row["seconds"] = round(time.monotonic() - t0, 1)
-    return row
+        return [{"scene": scene.name, "error": str(exc)}]
+    truth = json.loads(truth_path.read_text())
+    rows = [measure(rec, scene, truth, threshold, dense) for dense in (False, True)]
+    for row in rows:
+        row["seconds"] = round(time.monotonic() - t0, 1)
+    return rows
 
 
-def measure(rec, scene, truth: dict, threshold: float | None) -> dict:
-    """Our clearance (to the SfM points) against the truth's, metre by metre."""
+def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = False) -> dict:
+    """Our clearance (to the SfM points, or the dense surface) against the truth's, metre
+    by metre."""
     world = build_world(scene)
     thr = threshold if threshold is not None else scene.terrain.min_clearance_m + 2.0
-    sfm = Surface("SfM points", rec.sfm_points)
+    if dense:
+        from process.dense_surface import dense_surface
+
+        sfm = Surface("dense stereo", dense_surface(rec).points_enu)
+    else:
+        sfm = Surface("SfM points", rec.sfm_points)
     errs, seen, n_metres = [], 0, 0
     true_viol = flagged_true = false_flags = 0
     for w in rec.wires:
@@ -130,7 +138,7 @@ def measure(rec, scene, truth: dict, threshold: float | None) -> dict:
         flagged_true += int(np.sum((true < thr) & flag))
         false_flags += int(np.sum((true > thr + 1.0) & flag))
     e = np.abs(np.asarray(errs))
-    return {"scene": scene.name, "wires": len(rec.wires), "true_wires": len(truth["wires"]),
+    return {"scene": scene.name, "surface": sfm.name, "wires": len(rec.wires), "true_wires": len(truth["wires"]),
             "metres": n_metres, "seen_fraction": round(seen / max(n_metres, 1), 3),
             "err_p50_m": round(float(np.percentile(e, 50)), 3) if len(e) else None,
             "err_p95_m": round(float(np.percentile(e, 95)), 3) if len(e) else None,
@@ -157,8 +165,8 @@ def main() -> int:
         scenes = [load_scene(s) for s in args.scene]
     for sc in scenes:
         sc = cap_megapixels(sc, args.max_megapixels)
-        row = bench(sc, args.out / sc.name, args.threshold)
-        print(json.dumps(row), flush=True)
+        for row in bench(sc, args.out / sc.name, args.threshold):
+            print(json.dumps(row), flush=True)
     return 0
 
 

@@ -50,6 +50,9 @@ class OutputOptions:
     ground_las: Path | None = None  # a surface of the user's (LAS/LAZ with a CRS)
     report_assets: bool = False  # images in OUT/report-assets/ instead of embedded
     mcap: Path | None = None  # write the result as a foxglove.SceneUpdate here
+    # a dense surface under the wires by stereo on neighbouring photos (dense_surface.py;
+    # drone-3wire: clearance error p95 0.09 m against 0.11 m from the SfM points, ~25 s)
+    dense_surface: bool = True
 
 
 @dataclass
@@ -62,6 +65,7 @@ class Assessment:
     clearance: list[list[WireClearance]]  # per wire, per surface
     surfaces: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)  # the run's and the assessment's
+    dense: dict | None = None  # how the dense surface was built (pairs, points)
 
     def plausible(self, i: int) -> bool:
         return self.checks[i].ok
@@ -108,6 +112,25 @@ def assess(rec: Reconstruction, opts: OutputOptions = OutputOptions()) -> Assess
     surfaces: list[Surface] = []
     if rec.sfm_points is not None and len(rec.sfm_points):
         surfaces.append(Surface("SfM points", np.asarray(rec.sfm_points, float)))
+    dense_info = None
+    if opts.dense_surface and rec.problem is not None and rec.wires:
+        import cv2
+
+        from .dense_surface import dense_surface
+
+        try:
+            ds = dense_surface(rec)
+        except (cv2.error, ValueError) as exc:
+            warnings.append(f"the dense surface under the wires could not be built ({exc}); "
+                            f"clearance is to the SfM points only")
+        else:
+            dense_info = {"pairs_used": ds.pairs_used, "pairs_skipped": ds.pairs_skipped,
+                          "points": len(ds.points_enu)}
+            if len(ds.points_enu):
+                surfaces.append(Surface("dense stereo", ds.points_enu))
+            else:
+                warnings.append("stereo on neighbouring photos gave no surface under the "
+                                "wires; clearance is to the SfM points only")
     if opts.ground_las is not None:
         s = read_ground_las(opts.ground_las, georef)
         surfaces.append(s)
@@ -122,7 +145,8 @@ def assess(rec: Reconstruction, opts: OutputOptions = OutputOptions()) -> Assess
                     f"wire {i}: {v['length_m']:.0f} m {'below' if v['certain'] else 'possibly below'} "
                     f"the {v['threshold_m']:g} m clearance to the {wc.surface} (lowest "
                     f"{v['min_vertical_m']:.2f} ± {v['sigma_m']:.2f} m)")
-    return Assessment(georef, checks, clearance, [s.name for s in surfaces], dedupe(warnings))
+    return Assessment(georef, checks, clearance, [s.name for s in surfaces], dedupe(warnings),
+                      dense_info)
 
 
 def _r(v: Any, nd: int = 4) -> Any:
@@ -196,6 +220,7 @@ def reconstruction_json(rec: Reconstruction, opts: OutputOptions = OutputOptions
             "cameras": cams, "metrics": _clean(rec.metrics), "warnings": a.warnings,
             "georeferencing": None if a.georef is None else a.georef.to_json(),
             "clearance": {"surfaces": a.surfaces, "threshold_m": opts.clearance_min_m,
+                          "dense_surface": a.dense,
                           "method": "per wire metre: height over the highest surface point "
                                     "within 2 m horizontally and under the wire; shortest: "
                                     "3D distance to the nearest such point"}}

@@ -65,6 +65,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="photos of the report in OUT/report-assets/ (default: embedded)")
     p.add_argument("--mcap", type=Path, default=None, metavar="OUT/result.mcap",
                    help="also write the result as a foxglove.SceneUpdate MCAP")
+    p.add_argument("--no-dense-surface", action="store_true",
+                   help="clearance to the SfM points only (no stereo under the wires)")
     p.set_defaults(func=run)
 
 
@@ -85,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
                                       max_evaluations=args.max_evaluations))
     opts = OutputOptions(crs=args.crs, heights=Heights(args.heights),
                          clearance_min_m=args.clearance_min, ground_las=args.ground,
-                         report_assets=args.report_assets, mcap=args.mcap)
+                         report_assets=args.report_assets, mcap=args.mcap,
+                         dense_surface=not args.no_dense_surface)
     check_output_options(opts)  # a wrong --crs or a missing geoid: before the long run
     # per photo / per pair with the time left: a bar on a terminal, lines in a log file
     progress = TerminalProgress(sys.stderr).watch()

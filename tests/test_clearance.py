@@ -82,7 +82,7 @@ def test_a_2d_crs_is_taken_as_msl_and_said(rec, tmp_path) -> None:
     g = Georef.of(rec.origin)
     path = tmp_path / "ground2d.las"
     write_ground(path, g, g.crs_horizontal)
-    a = assess(rec, OutputOptions(ground_las=path, clearance_min_m=5.0))
+    a = assess(rec, OutputOptions(ground_las=path, clearance_min_m=5.0, dense_surface=False))
     assert any("states no vertical datum" in w for w in a.warnings)
     assert [wc.surface for wc in a.clearance[0]] == ["SfM points", "ground2d.las"]
     assert any("ground2d.las" in w and "below the 5 m clearance" in w for w in a.warnings)

@@ -27,7 +27,7 @@ needs_geoid = pytest.mark.skipif(GEOID is None, reason="no EGM96 geoid grid inst
 def result(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("outputs")
     rec = synthetic_reconstruction(tmp)
-    opts = OutputOptions(clearance_min_m=5.0, mcap=tmp / "out" / "result.mcap")
+    opts = OutputOptions(clearance_min_m=5.0, dense_surface=False, mcap=tmp / "out" / "result.mcap")
     a = assess(rec, opts)
     paths = write_outputs(tmp / "out", rec, opts, a)
     return rec, a, paths
@@ -106,7 +106,7 @@ def test_las_with_ellipsoidal_heights_in_another_crs(tmp_path, result) -> None:
     import laspy
 
     rec, _, _ = result
-    opts = OutputOptions(crs="EPSG:25832", heights="ellipsoidal")
+    opts = OutputOptions(crs="EPSG:25832", heights="ellipsoidal", dense_surface=False)
     paths = write_outputs(tmp_path, rec, opts)
     las = laspy.read(paths["las"])
     crs = las.header.parse_crs()
@@ -148,7 +148,7 @@ def test_without_a_geoid_the_geojson_says_its_heights_are_msl(tmp_path, result, 
                                                                ) -> None:
     rec, _, _ = result
     monkeypatch.setattr("process.georef.find_geoid", lambda dirs=None: None)
-    a = outputs_mod.assess(rec, OutputOptions())
+    a = outputs_mod.assess(rec, OutputOptions(dense_surface=False))
     assert a.georef.geoid is None
     assert any("no geoid grid" in w for w in a.warnings)
     path = tmp_path / "w.geojson"
@@ -227,7 +227,7 @@ def test_a_log_without_origin_gives_local_outputs_and_says_so(tmp_path, result) 
 
     rec, _, _ = result
     local = dataclasses.replace(rec, origin=None)
-    paths = write_outputs(tmp_path, local)
+    paths = write_outputs(tmp_path, local, OutputOptions(dense_surface=False))
     assert "kml" not in paths
     data = json.loads(paths["reconstruction"].read_text())
     assert data["georeferencing"] is None
@@ -239,5 +239,5 @@ def test_a_log_without_origin_gives_local_outputs_and_says_so(tmp_path, result) 
     assert json.loads(paths["geojson"].read_text())["features"] == []
     from process.report import write_report
 
-    page = write_report(tmp_path, local, data).read_text()
+    page = write_report(tmp_path, local, data, opts=OutputOptions(dense_surface=False)).read_text()
     assert "The log has no origin: local enu metres only" in page

@@ -37,6 +37,9 @@ def test_process_drone_3wire_writes_every_output(tmp_path) -> None:
         assert cl["surface"] == "SfM points" and 8.0 < cl["min_vertical_m"] < 10.5
         assert 8.0 < w["lowest_point"]["above_ground_m"] < 10.5
         assert cl["violations"] == []  # nothing under this line comes within 8 m
+        dense = w["clearance"][1]  # bench/clearance.py: error p95 0.09 m on this scene
+        assert dense["surface"] == "dense stereo" and dense["seen_fraction"] > 0.8
+        assert 9.0 < dense["min_vertical_m"] < 10.5
     low_true = min(min(p[2] for p in tw["points_enu_m"]) for tw in truth["wires"])
     low = min(w["lowest_point"]["enu_m"][2] for w in data["wires"])
     assert abs(low - low_true) < 0.15

@@ -21,7 +21,7 @@ from process.report import config_words, nice_ticks, write_report
 def report(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("report")
     rec = synthetic_reconstruction(tmp)
-    opts = OutputOptions(clearance_min_m=5.0)
+    opts = OutputOptions(clearance_min_m=5.0, dense_surface=False)
     a = assess(rec, opts)
     path = write_report(tmp / "out", rec, reconstruction_json(rec, opts, a), a, None, opts)
     return rec, path
@@ -73,7 +73,7 @@ def test_chromium_renders_it_also_copied_alone(report, tmp_path) -> None:
 @needs_chromium
 def test_report_assets_folder(report, tmp_path) -> None:
     rec, _ = report
-    opts = OutputOptions(report_assets=True)
+    opts = OutputOptions(report_assets=True, dense_surface=False)
     a = assess(rec, opts)
     path = write_report(tmp_path, rec, reconstruction_json(rec, opts, a), a, None, opts)
     assert sorted(p.name for p in (tmp_path / "report-assets").iterdir()) == [
