@@ -106,6 +106,66 @@ def initial_normal(poses: list[Pose]) -> float:
     return float(np.arctan2(n[1], n[0]))
 
 
+def _plane_normal(curves: list[Curve], poses: dict[int, Pose]) -> float:
+    """The paper's normal (across the camera path), unless the curves say the wires run
+    more than 45 deg off the path, halfway between a pass along the line and a flight
+    across it: then the curves' own. Along a pass the curves' estimate is the rougher
+    (random-3, -5, -14, -16: 10-17 deg off, the camera path 0-3.5 deg: a sagging wire's
+    interpretation plane tilts with its chord); across the span it is the only one
+    (random-12, -13, -19: 0.0-0.2 deg, the camera path 90 deg)."""
+    path = initial_normal(list(poses.values()))
+    own = normal_from_curves(curves, poses)
+    if own is None:
+        return path
+    off = abs(np.degrees(np.angle(np.exp(1j * (own - path)))))
+    return own if min(off, 180.0 - off) > 45.0 else path
+
+
+def normal_from_curves(curves: list[Curve], poses: dict[int, Pose]) -> float | None:
+    """Azimuth (rad) of the planes' normal from the curves themselves: each curve and its
+    camera centre span an interpretation plane that holds the wire's direction, and the
+    wires of a line run one horizontal way, the one closest to lying in all those planes
+    (least squares over the planes' normals, each weighted by its curve's length; then
+    again without the curves more than 3 times the median off it, clutter that runs
+    elsewhere). The camera path says nothing when the flight crosses the line (random-12,
+    -13, -19, flights across the span: from the path the planes' normal came out 90 deg
+    off, along the wires). None when no curve gives a plane."""
+    ms, ws = [], []
+    for cv in curves:
+        if cv.seq not in poses or len(cv.rays) < 3:
+            continue
+        r = cv.rays @ poses[cv.seq].R_enu_camera.T
+        r /= np.linalg.norm(r, axis=1, keepdims=True)
+        _, sv, vt = np.linalg.svd(r, full_matrices=False)
+        if sv[1] < 1e-3 * sv[0]:  # the curve is a point
+            continue
+        ms.append(vt[2])
+        ws.append(float(len(cv.rays)))
+    if not ms:
+        return None
+    m, w = np.array(ms)[:, :2], np.array(ws)
+    keep = np.ones(len(m), bool)
+    d = None
+    for _ in range(3):
+        if not keep.any():
+            break
+        M = (m[keep] * w[keep, None]).T @ m[keep]
+        evals, evecs = np.linalg.eigh(M)
+        if evals[1] <= 0:
+            return None
+        d = evecs[:, 0]  # the horizontal direction closest to every plane
+        off = np.abs(m @ d)
+        keep = off <= 3.0 * float(np.median(off[keep])) + 1e-9
+    if d is None:
+        return None
+    n = np.array([-d[1], d[0]])
+    look = np.mean([poses[cv.seq].R_enu_camera[:2, 2] for cv in curves if cv.seq in poses],
+                   axis=0)
+    if n @ look < 0:
+        n = -n
+    return float(np.arctan2(n[1], n[0]))
+
+
 def reference_distance(poses: list[Pose], points_enu: np.ndarray | None) -> float:
     """Half the mean distance of the SfM points from the cameras (Section IV-D)."""
     if points_enu is None or len(points_enu) == 0:
@@ -121,7 +181,7 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
               pose_doubt_px: float = 0.0) -> Association:
     seqs = sorted({cv.seq for cv in curves})
     pose_list = [poses[s] for s in seqs]
-    phi = initial_normal(list(poses.values()))
+    phi = _plane_normal(curves, poses)
     state = State(np.array([p.R_enu_camera for p in pose_list]),
                   np.array([p.position_enu_m for p in pose_list]), phi, np.zeros(1))
     cam_of = {s: i for i, s in enumerate(seqs)}
@@ -154,9 +214,16 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
                 c = _pair_cost(cast_sz[a][k], trees[b][k], cast_sz[b][k], trees[a][k], cfg)
                 if np.isfinite(c):
                     cost[a, b, k] = cost[b, a, k] = c * 0.5 * (scale[a][k] + scale[b][k])
-    best = cost.min(axis=2)
+    # the sweep's planes lie ~10 % of the depth apart: a pair of one wire seen over a long
+    # baseline agrees only near its own plane and scores several px on the planes either
+    # side of it, while two different wires seen from neighbouring photos can agree on some
+    # plane within a px (random-5: true pairs 3.1 px on the sweep, pairs of two wires
+    # crossing in the image 1.1 px). Each pair that could be grouped gets its agreement
+    # between the sweep's planes, so the grouping takes the pairs in the order they agree.
+    best = _refined_best(curves, cost, base, dists, state, cam_of, camera, cfg, 2.0 * tol)
 
-    groups = _group(curves, cost, cast_sz, tol)
+    groups = _reassign(curves, _group(curves, cost, cast_sz, tol, best), best, cast_sz,
+                       cfg, cost.shape[2] // 2)
     out = Association([], [], phi)
     kept = []
     for g in groups:
@@ -191,11 +258,84 @@ def _pair_cost(sz_a, tree_b, sz_b, tree_a, cfg: AssociationConfig) -> float:
     return float(np.median(np.concatenate([da, db])))
 
 
-def _group(curves: list[Curve], cost: np.ndarray, cast_sz, tol: float
-           ) -> list[list[int]]:
+def _refined_best(curves: list[Curve], cost: np.ndarray, base: float, dists: np.ndarray,
+                  state: State, cam_of: dict[int, int], camera: CameraModel,
+                  cfg: AssociationConfig, limit_px: float) -> np.ndarray:
+    """Each pair's best agreement (px) over every plane, not only the sweep's: for the
+    pairs under ``limit_px`` on the sweep, a golden-section search over the depth between
+    the sweep planes either side of their best one."""
+    best = cost.min(axis=2)
+    lines: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, float]] = {}
+
+    def line(i: int):
+        # a ray's point on the plane at distance d from the camera: c + d * (ray / (ray . n))
+        if i not in lines:
+            cam = cam_of[curves[i].seq]
+            d_world = curves[i].rays @ state.R[cam].T
+            with np.errstate(divide="ignore", invalid="ignore"):
+                dirn = d_world / (d_world @ state.normal)[:, None]
+            dirn = np.where(np.isfinite(dirn), dirn, 0.0)
+            ok = d_world @ state.normal > 0  # these meet planes ahead, the others behind
+            c = state.c[cam]
+            lines[i] = (np.array([c @ state.along, c[2]]),
+                        np.column_stack([dirn @ state.along, dirn[:, 2]]), ok,
+                        float(state.normal @ c))
+        return lines[i]
+
+    def at(i: int, offset: float) -> tuple[np.ndarray | None, float]:
+        c_sz, v, toward, n_c = line(i)
+        d = offset - n_c
+        ok = toward if d > 0 else ~toward  # the rays that meet the plane in front
+        if abs(d) < 1e-6 or ok.sum() < 2:
+            return None, d
+        return c_sz + d * v[ok], abs(d)
+
+    def pair(a: int, b: int, side: float, log_d: float) -> float:
+        offset = base + side * float(np.exp(log_d))
+        sa, da = at(a, offset)
+        sb, db = at(b, offset)
+        if sa is None or sb is None:
+            return np.inf
+        c = _pair_cost(sa, cKDTree(sb), sb, cKDTree(sa), cfg)
+        return c * 0.5 * camera.focal_px * (1.0 / da + 1.0 / db)
+
+    gold = 0.5 * (np.sqrt(5.0) - 1.0)
+    log_dists = np.log(np.abs(dists))
+    n = len(curves)
+    for a in range(n):
+        for b in range(a + 1, n):
+            if not best[a, b] < limit_px:
+                continue
+            k = int(np.argmin(cost[a, b]))
+            side = float(np.sign(dists[k]))
+            near = [j for j in (k - 1, k + 1) if 0 <= j < len(dists)
+                    and np.sign(dists[j]) == side]  # the bracket stays on k's side
+            bracket = [log_dists[j] for j in near + [k]]
+            lo, hi = min(bracket), max(bracket)
+            if hi <= lo:
+                continue
+            # 12 steps shrink the bracket (two sweep steps) 300-fold: to ~0.1 % of the depth
+            x1, x2 = hi - gold * (hi - lo), lo + gold * (hi - lo)
+            f1, f2 = pair(a, b, side, x1), pair(a, b, side, x2)
+            for _ in range(12):
+                if f1 <= f2:
+                    hi, x2, f2 = x2, x1, f1
+                    x1 = hi - gold * (hi - lo)
+                    f1 = pair(a, b, side, x1)
+                else:
+                    lo, x1, f1 = x1, x2, f2
+                    x2 = lo + gold * (hi - lo)
+                    f2 = pair(a, b, side, x2)
+            best[a, b] = best[b, a] = min(best[a, b], f1, f2)
+    return best
+
+
+def _group(curves: list[Curve], cost: np.ndarray, cast_sz, tol: float,
+           best: np.ndarray | None = None) -> list[list[int]]:
     """Greedy grouping, best pairs first; a group must agree on one common plane."""
     n = len(curves)
-    best = cost.min(axis=2)
+    if best is None:
+        best = cost.min(axis=2)
     group_of = list(range(n))
     members: dict[int, list[int]] = {i: [i] for i in range(n)}
     order = sorted((best[a, b], a, b) for a in range(n) for b in range(a + 1, n)
@@ -213,6 +353,45 @@ def _group(curves: list[Curve], cost: np.ndarray, cast_sz, tol: float
         members[ga] = A + B
         del members[gb]
     return list(members.values())
+
+
+def _reassign(curves: list[Curve], groups: list[list[int]], best: np.ndarray, cast_sz,
+              cfg: AssociationConfig, mid: int, rounds: int = 5) -> list[list[int]]:
+    """Each curve moved to the group it agrees with best (median of its pairs' agreement
+    with the group's curves of other photos), when that group holds no curve of its photo
+    beside it. The greedy grouping decides on pairs of neighbouring photos, whose short
+    baseline cannot tell two wires that cross in the image; the whole group can (random-5,
+    three wires crossing in photos 4-7 of 24: 9 curves in the wrong group, each agreeing
+    1.4-2.3 px with its own wire's group and 1.9-2.5 px with the one it was put in)."""
+    groups = [list(g) for g in groups]
+
+    def agreement(i: int, g: list[int]) -> float:
+        v = [best[i, j] for j in g if j != i and curves[j].seq != curves[i].seq
+             and np.isfinite(best[i, j])]
+        return float(np.median(v)) if v else np.inf
+
+    def fits(i: int, g: list[int]) -> bool:
+        return all(curves[j].seq != curves[i].seq
+                   or _overlap(cast_sz[i][mid], cast_sz[j][mid]) <= 0.1 for j in g if j != i)
+
+    for _ in range(rounds):
+        moved = False
+        for gi in range(len(groups)):
+            for i in list(groups[gi]):
+                own = agreement(i, groups[gi])
+                scores = [(agreement(i, h), hi) for hi, h in enumerate(groups)
+                          if hi != gi and len(h) >= 2]
+                if not scores:
+                    continue
+                other, hi = min(scores)
+                # clearly better only: a tie is left as the grouping made it
+                if other * cfg.ambiguity_ratio ** 0.5 < own and fits(i, groups[hi]):
+                    groups[gi].remove(i)
+                    groups[hi].append(i)
+                    moved = True
+        if not moved:
+            break
+    return [g for g in groups if g]
 
 
 def _compatible(G: list[int], curves, cost, cast_sz, tol, mid) -> bool:

@@ -10,11 +10,27 @@ from mavlink_helpers import scene_trajectory
 from process.associate import AssociationConfig, associate, sample_curves
 from process.build_problem import plane_assignment
 from process.wires2d import Wire2D, Wires2D, normals_of
+from sim.random_scene import random_scene
+from sim.scene import cap_megapixels
+from sim.trajectory import Trajectory
+from sim.world import build_world
 from sim.world_flight import camera_model
 
 
 def photos(name: str, noise_px: float, seed: int = 0):
     scene, world, traj, _ = scene_trajectory(name)
+    return _projected(scene, world, traj, noise_px, seed)
+
+
+def random_photos(seed: int, max_megapixels: float, noise_px: float = 0.3):
+    """The same on a scene of the random family (seeds < 1000 only: the tuning seeds)."""
+    assert seed < 1000
+    scene = cap_megapixels(random_scene(seed), max_megapixels)
+    world = build_world(scene)
+    return _projected(scene, world, Trajectory(world, scene.seed), noise_px, seed)
+
+
+def _projected(scene, world, traj, noise_px: float, seed: int):
     cam = camera_model(scene)
     rng = np.random.default_rng(seed)
     poses, segs, truth_of = {}, {}, {}
@@ -82,3 +98,37 @@ def test_a_curve_bridged_onto_another_wire_is_cut() -> None:
     assert len(curves) == 2 and {c.wire2d_id for c in curves} == {0}
     assert curves[0].px[:, 0].max() < 1000
     assert curves[1].px[:, 0].min() > 1300
+
+
+def test_wires_crossing_in_the_image_are_not_mixed() -> None:
+    """random-5: a 277 m pass beside three wires at one height that cross eye level, so
+    their images cross in photos 4-7 of 24. On the sweep's planes alone pairs of two wires
+    from neighbouring photos agreed better (1.1 px) than pairs of one wire (3.1 px): two
+    wires came out in two groups each, and 4 curves sat in another wire's group."""
+    cam, poses, segs, truth_of, world = random_photos(5, 2.0)
+    a = associate(sample_curves(segs, cam, AssociationConfig()), poses, cam, None)
+    seen: dict[int, set[int]] = {}
+    for (seq, _), wi in truth_of.items():
+        seen.setdefault(wi, set()).add(seq)
+    largest = {wi: 0 for wi in seen}
+    astray = 0
+    for g in a.groups:
+        labels = [truth_of[(c.seq, c.wire2d_id)] for c in g]
+        major = max(set(labels), key=labels.count)
+        astray += len(labels) - labels.count(major)
+        largest[major] = max(largest[major], len({c.seq for c, lab in zip(g, labels)
+                                                   if lab == major}))
+    whole = [wi for wi in seen if largest[wi] >= 0.9 * len(seen[wi])]
+    assert len(whole) >= 2, (largest, {wi: len(s) for wi, s in seen.items()})
+    assert astray <= 2
+
+
+def test_a_flight_across_the_span_gets_planes_across_the_wires() -> None:
+    """random-12 flies across the span looking along the wires: the normal across the
+    camera path (the paper's) lies along the wires, 90 deg off; the curves give it."""
+    cam, poses, segs, truth_of, world = random_photos(12, 1.0)
+    a = associate(sample_curves(segs, cam, AssociationConfig()), poses, cam, None)
+    run = world.wires[0].points_enu_m[-1, :2] - world.wires[0].points_enu_m[0, :2]
+    normal = np.array([np.cos(a.phi), np.sin(a.phi)])
+    off = np.degrees(np.arcsin(abs(normal @ run) / np.linalg.norm(run)))
+    assert off < 1.0
