@@ -179,10 +179,12 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
                  f"{len(points_enu)} points, {eps_sfm:.2f} px")
     except SfmError as exc:
         rr.sfm = {"failed": str(exc)}
-        if len(priors) < 2:
-            raise ProcessError(f"{log_path}: {exc}, and the log has too few pose priors to "
-                               f"go on without it") from exc
-        poses = dict(priors)
+        # a prior without an attitude (photos with GPS only, imported) places no camera
+        oriented = {s: p for s, p in priors.items() if not records[s].extra.get("no_attitude")}
+        if len(oriented) < 2:
+            raise ProcessError(f"{log_path}: {exc}, and the log has too few pose priors "
+                               f"with an attitude to go on without it") from exc
+        poses = oriented
         points_enu, observations = triangulate_from_priors(
             workdir / "sfm" / "database.db", {image_name(s): s for s in poses}, camera, poses,
             max_px=3 * _prior_doubt_px(records, camera))
