@@ -168,8 +168,8 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
         sfm = run_sfm(jpegs, cal, records, workdir / "sfm", cfg.sfm, progress=progress)
         warnings += sfm.warnings
         poses = dict(sfm.poses)
-        for seq in sfm.unregistered:
-            if seq in priors:
+        for seq in sfm.unregistered:  # a prior without an attitude places no camera
+            if seq in priors and not records[seq].extra.get("no_attitude"):
                 poses[seq] = priors[seq]
         points_enu, observations = sfm.points_enu, sfm.observations
         eps_sfm = sfm.mean_reprojection_px
