@@ -106,11 +106,15 @@ class CpuByStage:
 
     def __init__(self) -> None:
         self.cpu: dict[str, float] = {}
+        self.wall: dict[str, float] = {}
+        self.last: dict[str, str] = {}  # each stage's last update (pairs, photos registered)
         self.stage = "start"
-        self.mark = time.process_time()
+        self.mark, self.wall_mark = time.process_time(), time.monotonic()
 
     def __call__(self, text: str) -> None:
         stage = getattr(text, "stage", str(text))
+        if hasattr(text, "stage"):
+            self.last[text.stage] = str(text)
         name = next((short for prefix, short in STAGES if stage.startswith(prefix)),
                     self.stage)
         if str(text).startswith("optimisation done"):
@@ -118,9 +122,10 @@ class CpuByStage:
         self.book(name)
 
     def book(self, name: str) -> None:
-        now = time.process_time()
+        now, wall = time.process_time(), time.monotonic()
         self.cpu[self.stage] = self.cpu.get(self.stage, 0.0) + now - self.mark
-        self.stage, self.mark = name, now
+        self.wall[self.stage] = self.wall.get(self.stage, 0.0) + wall - self.wall_mark
+        self.stage, self.mark, self.wall_mark = name, now, wall
 
 
 def run_case(case: str, cache: Path) -> dict:
@@ -139,9 +144,13 @@ def run_case(case: str, cache: Path) -> dict:
         cpu = CpuByStage()
         rec = reconstruct(log, work, cfg, progress=cpu)
         cpu.book("after")
-    except ProcessError as exc:
+    except ProcessError as exc:  # the stages that ran, still timed
+        cpu.book("after")
         row.update(error=str(exc), wall_s=time.monotonic() - t0,
                    cpu_s=time.process_time() - cpu0)
+        row.update({f"cpu_{k}": v for k, v in cpu.cpu.items()})
+        row.update({f"wall_{k}": v for k, v in cpu.wall.items()})
+        row["last"] = cpu.last
         return row
     row.update(wall_s=time.monotonic() - t0, cpu_s=time.process_time() - cpu0)
     row.update({f"cpu_{k}": v for k, v in cpu.cpu.items()})
@@ -177,7 +186,12 @@ HEADER = (f"{'case':24s} {'ph':>3s} {'MP':>4s} | {'seg':>6s} {'sift':>6s} {'matc
 
 def line(r: dict) -> str:
     if "error" in r:
-        return f"{r['case']:24s} {r['photos']:3d} {r['mp']:4.1f} | failed: {r['error']}"
+        stages = " ".join(f"{short} {r.get('wall_' + short, 0.0):.1f}/{r.get('cpu_' + short, 0.0):.1f}"
+                          for _, short in STAGES if "cpu_" + short in r)
+        return (f"{r['case']:24s} {r['photos']:3d} {r['mp']:4.1f} | failed after "
+                f"{r['wall_s']:.1f} s ({r['cpu_s']:.1f} CPU s): {r['error']}\n"
+                f"{'':24s} wall/CPU s per stage: {stages}; "
+                + "; ".join(r.get("last", {}).get(k, "") for k in ("SfM matching", "SfM mapping")))
     pairs = f"{int(r.get('pairs', 0))}/{int(r.get('pairs_exhaustive', 0))}"
     return (f"{r['case']:24s} {r['photos']:3d} {r['mp']:4.1f} | {r['segmentation']:6.1f} "
             f"{_f(r.get('extraction_s')):>6s} {_f(r.get('matching_s')):>6s} {pairs:>10s} "
