@@ -115,8 +115,11 @@ def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = Fals
     if dense:
         from process.dense_surface import dense_surface
 
-        sfm = Surface("dense stereo", dense_surface(rec).points_enu)
+        ds = dense_surface(rec)
+        sfm = Surface("dense stereo", ds.points_enu)
+        dense_note = {"pairs_used": ds.pairs_used, "pairs_skipped": ds.pairs_skipped[:3]}
     else:
+        dense_note = {}
         sfm = Surface("SfM points", rec.sfm_points)
     errs, seen, n_metres = [], 0, 0
     true_viol = flagged_true = false_flags = 0
@@ -145,7 +148,7 @@ def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = Fals
             "err_max_m": round(float(e.max()), 3) if len(e) else None,
             "bias_m": round(float(np.median(errs)), 3) if len(e) else None,
             "threshold_m": thr, "true_violation_metres": true_viol,
-            "flagged_of_them": flagged_true, "flags_1m_above": false_flags}
+            "flagged_of_them": flagged_true, "flags_1m_above": false_flags, **dense_note}
 
 
 def main() -> int:
