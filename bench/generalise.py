@@ -29,10 +29,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from sim.random_scene import random_draw  # noqa: E402
-from sim.scene import cap_megapixels  # noqa: E402
-from sim.score import score  # noqa: E402
-from sim.world_flight import simulate_world_flight  # noqa: E402
+from sim.random_scene import random_draw
+from sim.scene import cap_megapixels
+from sim.score import score
+from sim.world_flight import simulate_world_flight
 
 TUNING_SEEDS_BELOW = 1000
 MIN_PHOTOS = 3  # a wire counts as visible when it is in at least this many photos
@@ -159,7 +159,8 @@ def run_seed(seed: int, max_mp: float | None, timeout_s: float, keep: Path | Non
         result = out / "result"
         cmd = [sys.executable, "-m", "capture.cli", "process", str(log), "-o", str(result)]
         try:
-            done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+            done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s,
+                                  check=False)
             code, stderr = done.returncode, done.stderr
         except subprocess.TimeoutExpired as exc:
             code = None

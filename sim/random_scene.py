@@ -157,8 +157,8 @@ class _Draw:
 def describe_family() -> str:
     """The family's distributions, one line each (``sim scenes --describe-random``)."""
     width = max(map(len, FAMILY))
-    lines = ["wirescan sim world --random SEED draws every quantity below, independently "
-             "unless said:"]
+    lines = [("wirescan sim world --random SEED draws every quantity below, independently "
+              "unless said:")]
     for name, dist in FAMILY.items():
         lines.append(f"  {name:{width}s}  {dist.describe():34s}  {dist.doc}")
     return "\n".join(lines)
@@ -349,7 +349,6 @@ def _survey(d: _Draw, line: LineSpec, cam: CameraSpec, low_mid_z: float, top_z: 
     """The flight plan, and the camera with the tilt that puts the wires in view."""
     kind = d("flight")
     d.kinds["flight"] = kind
-    span0 = line.span_lengths_m[0]
     length = float(sum(line.span_lengths_m))
     n = d("photos")
     vhalf = math.atan(cam.height / 2 / cam.focal_px)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import sys
 from pathlib import Path
 
 import cv2
@@ -20,7 +21,7 @@ from sim.truth import in_view
 from sim.world import build_world, lowest_wire_z
 from sim.world_flight import camera_model
 
-DRAWS = range(0, 60)  # cheap: no world is built
+DRAWS = range(60)  # cheap: no world is built
 
 
 @pytest.mark.parametrize("seed", DRAWS)
@@ -169,7 +170,7 @@ def test_sim_world_random_writes_log_and_truth(tmp_path: Path) -> None:
 ])
 def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: list[str]) -> None:
     (tmp_path / "empty.toml").write_text("")
-    ok, jpeg = cv2.imencode(".jpg", np.zeros((8, 8, 3), np.uint8))
+    _, jpeg = cv2.imencode(".jpg", np.zeros((8, 8, 3), np.uint8))
     (tmp_path / "photo.jpg").write_bytes(jpeg.tobytes())
     (tmp_path / "file").write_text("x")
     subst = {"EMPTY": str(tmp_path / "empty.toml"), "JPEG": str(tmp_path / "photo.jpg"),
@@ -184,18 +185,21 @@ def _bench():
     path = Path(__file__).resolve().parents[1] / "bench" / "generalise.py"
     spec = importlib.util.spec_from_file_location("generalise", path)
     module = importlib.util.module_from_spec(spec)
+    sys.modules["generalise"] = module  # its dataclasses look their module up
     spec.loader.exec_module(module)  # type: ignore[union-attr]
     return module
 
 
 # The chain on two random seeds at 1 MP, the wires as many pixels wide as at full size.
 # Measured on the committed pipeline (2026-12-16, 2 loaded cores): seed 24 (parallel pass,
-# RTK fixed, 3 wires in >= 3 photos) found 1 of 3, no extra, median 0.125 m, 0.015 m after
-# the cameras' common rigid error, sag error 3 mm; seed 43 (oblique pass, RTK fixed, 3 of 9
-# wires in view) SEE_43. The issue asks >= 95% of the wires and median <= 0.10 m with RTK:
-# the bounds below are what the pipeline achieves now (about twice the measured error),
-# so a change that loses what it finds fails; the gap to the goal is open (issue #11 item 3).
-E2E = {24: dict(found=1, extra=0, median_m=0.25, rel_m=0.05)}
+# RTK fixed, 3 wires in >= 3 photos) found 1 of 3 with no extra in each of three runs,
+# median 0.125 and 0.128 m in the two runs that printed it, after the cameras' common
+# rigid error 0.015 / 0.077 / 0.078 m (the chain is not repeatable yet: issue #11 item 4). Seed 43 (oblique, 24 photos)
+# ran past 19 minutes and was stopped: too slow for the suite. The issue asks >= 95% of the
+# wires and a median <= 0.10 m with RTK: the bounds below are what the pipeline achieves
+# now (about twice the worst run), so a change that loses what it finds fails; the gap to
+# the goal is open (issue #11 item 3).
+E2E = {24: {"found": 1, "extra": 0, "median_m": 0.25, "rel_m": 0.15}}
 
 
 @pytest.mark.slow
@@ -203,6 +207,7 @@ E2E = {24: dict(found=1, extra=0, median_m=0.25, rel_m=0.05)}
 def test_chain_on_random_seeds(seed: int, tmp_path: Path) -> None:
     bench = _bench()
     row = bench.run_seed(seed, 1.0, 1800.0, tmp_path, keep_wire_px=True)
+    print(bench.format_row(row))
     want = E2E[seed]
     assert not row.failure, row.failure
     assert row.found >= want["found"], bench.format_row(row)
