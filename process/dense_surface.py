@@ -6,8 +6,8 @@ The SfM points are sparse where the ground is uniform and on foliage (random-22,
 forest: SfM points under 3.5% of the wire metres); SGBM matches every pixel
 along the epipolar lines of a rectified pair; a point is kept where a second pair found the surface too. Pairs are
 consecutive photos
-(sorted by sequence) whose baseline lies across the image (horizontal stereo
-after rectification); a vertical pair is skipped. Photos are matched at
+(sorted by sequence, the left one first) whose baseline lies across the image
+(horizontal stereo after rectification); a vertical pair is skipped. Photos are matched at
 ``MATCH_WIDTH_PX`` wide. The disparity range comes from the SfM points under the
 wires (their depth in the pair, +- 30%).
 """
@@ -118,13 +118,17 @@ def dense_surface(rec, max_pairs: int = 12) -> DenseSurface:
     sfm_under = sfm[_corridor(sfm, wires)]
     out, skipped, used = [], [], 0
     for s1, s2 in list(itertools.pairwise(seqs))[:max_pairs]:
-        i1, i2 = prob.cam_index[s1], prob.cam_index[s2]
-        R1w, c1 = st.R[i1], st.c[i1]  # camera -> enu, centre
-        R2w, c2 = st.R[i2], st.c[i2]
-        R = R2w.T @ R1w
-        T = R2w.T @ (c1 - c2)
-        r1, r2, P1, P2, Q, _, _ = cv2.stereoRectify(K, D, K, D, size, R, T.reshape(3, 1),
-                                                    alpha=0)
+        for _ in range(2):  # the first camera of the pair must be the left one
+            i1, i2 = prob.cam_index[s1], prob.cam_index[s2]
+            R1w, c1 = st.R[i1], st.c[i1]  # camera -> enu, centre
+            R2w, c2 = st.R[i2], st.c[i2]
+            R = R2w.T @ R1w
+            T = R2w.T @ (c1 - c2)
+            r1, r2, P1, P2, Q, _, _ = cv2.stereoRectify(K, D, K, D, size, R,
+                                                        T.reshape(3, 1), alpha=0)
+            if P2[0, 3] < 0 or abs(P2[1, 3]) > abs(P2[0, 3]):
+                break
+            s1, s2 = s2, s1
         if abs(P2[1, 3]) > abs(P2[0, 3]):
             skipped.append(f"photos {s1}/{s2}: their baseline runs along the image's height")
             continue
