@@ -105,7 +105,7 @@ def test_wires_crossing_in_the_image_are_not_mixed() -> None:
     their images cross in photos 4-7 of 24. On the sweep's planes alone pairs of two wires
     from neighbouring photos agreed better (1.1 px) than pairs of one wire (3.1 px): two
     wires came out in two groups each, and 4 curves sat in another wire's group."""
-    cam, poses, segs, truth_of, world = random_photos(5, 2.0)
+    cam, poses, segs, truth_of, _ = random_photos(5, 2.0)
     a = associate(sample_curves(segs, cam, AssociationConfig()), poses, cam, None)
     seen: dict[int, set[int]] = {}
     for (seq, _), wi in truth_of.items():
@@ -126,7 +126,7 @@ def test_wires_crossing_in_the_image_are_not_mixed() -> None:
 def test_a_flight_across_the_span_gets_planes_across_the_wires() -> None:
     """random-12 flies across the span looking along the wires: the normal across the
     camera path (the paper's) lies along the wires, 90 deg off; the curves give it."""
-    cam, poses, segs, truth_of, world = random_photos(12, 1.0)
+    cam, poses, segs, _, world = random_photos(12, 1.0)
     a = associate(sample_curves(segs, cam, AssociationConfig()), poses, cam, None)
     run = world.wires[0].points_enu_m[-1, :2] - world.wires[0].points_enu_m[0, :2]
     normal = np.array([np.cos(a.phi), np.sin(a.phi)])
