@@ -105,7 +105,8 @@ def run(args: argparse.Namespace) -> int:
     except BaseException as exc:  # every run leaves a report, the error in words
         if not isinstance(exc, KeyboardInterrupt):
             report = write_failure_report(out, record, exc, cfg, args.report_assets)
-            print(f"report: {report}", file=sys.stderr)
+            # on stdout, where a run's result goes: stderr keeps the one line of the error
+            print(f"report: {report}", flush=True)
         raise
     finally:
         progress.close()
