@@ -53,7 +53,9 @@ def test_demo_runs_end_to_end(tmp_path: Path) -> None:
     inspect = run_cli("inspect", str(tmp_path / "demo" / "flight.mcap"))
     assert inspect.returncode == 0 and "Warnings:" not in inspect.stdout
     out = tmp_path / "demo" / "result"
-    assert len(sorted((out / "overlays").glob("photo_*.jpg"))) == 11
+    # the report is one self-contained file: every photo's overlay embedded in it
+    html = (out / "report.html").read_text()
+    assert html.count('<img src="data:image/jpeg;base64,') == 11
     rec = json.loads((out / "reconstruction.json").read_text())
     assert len(rec["wires"]) >= 3
     assert "3/3 true wires found" in result.stderr
