@@ -222,8 +222,8 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
     # between the sweep's planes, so the grouping takes the pairs in the order they agree.
     best = _refined_best(curves, cost, base, dists, state, cam_of, camera, cfg, 2.0 * tol)
 
-    groups = _reassign(curves, _group(curves, cost, cast_sz, tol, best), best, cast_sz,
-                       cfg, cost.shape[2] // 2)
+    groups = _reassign(curves, _group(curves, cost, cast_sz, tol, best), best, cost,
+                       cast_sz, tol, cfg)
     out = Association([], [], phi)
     kept = []
     for g in groups:
@@ -355,15 +355,20 @@ def _group(curves: list[Curve], cost: np.ndarray, cast_sz, tol: float,
     return list(members.values())
 
 
-def _reassign(curves: list[Curve], groups: list[list[int]], best: np.ndarray, cast_sz,
-              cfg: AssociationConfig, mid: int, rounds: int = 5) -> list[list[int]]:
+def _reassign(curves: list[Curve], groups: list[list[int]], best: np.ndarray,
+              cost: np.ndarray, cast_sz, tol: float, cfg: AssociationConfig,
+              rounds: int = 5) -> list[list[int]]:
     """Each curve moved to the group it agrees with best (median of its pairs' agreement
     with the group's curves of other photos), when that group holds no curve of its photo
     beside it. The greedy grouping decides on pairs of neighbouring photos, whose short
     baseline cannot tell two wires that cross in the image; the whole group can (random-5,
     three wires crossing in photos 4-7 of 24: 9 curves in the wrong group, each agreeing
-    1.4-2.3 px with its own wire's group and 1.9-2.5 px with the one it was put in)."""
+    1.4-2.3 px with its own wire's group and 1.9-2.5 px with the one it was put in). The
+    group it joins must still agree on one plane, as the grouping asks (on random-24's
+    rendered photos, moves on the pairs' agreement alone put clutter into two wires and
+    turned them 20 deg off the line)."""
     groups = [list(g) for g in groups]
+    mid = cost.shape[2] // 2
 
     def agreement(i: int, g: list[int]) -> float:
         v = [best[i, j] for j in g if j != i and curves[j].seq != curves[i].seq
@@ -385,7 +390,8 @@ def _reassign(curves: list[Curve], groups: list[list[int]], best: np.ndarray, ca
                     continue
                 other, hi = min(scores)
                 # clearly better only: a tie is left as the grouping made it
-                if other * cfg.ambiguity_ratio ** 0.5 < own and fits(i, groups[hi]):
+                if (other * cfg.ambiguity_ratio ** 0.5 < own and fits(i, groups[hi])
+                        and _compatible(groups[hi] + [i], curves, cost, cast_sz, tol, mid)):
                     groups[gi].remove(i)
                     groups[hi].append(i)
                     moved = True
