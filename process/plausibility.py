@@ -142,11 +142,18 @@ def check_wire(wire: WireResult) -> Plausibility:
                        f"metal wire can hang at (steel breaks under its own weight beyond "
                        f"about {MAX_CATENARY_A_M / 1000:.0f} km): a straight line read as a "
                        f"catenary")
+    # Photos of the stretch next to a tower see a wire whose lowest point lies far
+    # beyond them: that is normal (random-24: two good wires, 0.09 and 0.21 m from the
+    # truth, had their lowest points 115-185 m past a stretch of ~60 m and were set apart
+    # by a distance rule). Implausible is a lowest point that the points do not place:
+    # beyond the seen stretch by more than its length and by less than 3 of its own
+    # sigmas (its place then is a guess; the degraded scene's straight wire: 1 km out).
     outside = max(s1 - cat.s0_m, cat.s0_m - s2, 0.0)
-    if outside > max(seen, 1.0):
+    s0_sd = float("inf") if unc is None else unc.s0_m
+    if outside > max(seen, 1.0) and not outside > 3.0 * s0_sd:
         reasons.append(f"the lowest point of its catenary lies {outside:,.0f} m outside the "
-                       f"{seen:.0f} m where the photos saw the wire (extrapolated, not "
-                       f"measured)")
+                       f"{seen:.0f} m where the photos saw the wire, placed to no better "
+                       f"than {s0_sd:,.0f} m (extrapolated, not measured)")
     sag = float(wire.sag_m)
     if unc is None or not np.isfinite(unc.sag_m):
         reasons.append(f"its sag ({sag:.2f} m) is not determined by its points")

@@ -73,3 +73,16 @@ def test_a_vertex_outside_the_seen_stretch_by_less_than_its_length_is_fine() -> 
     wire = fitted_wire(rng, true, s, 0.03)
     chk = check_wire(wire)
     assert chk.ok, chk.reasons
+
+
+def test_a_lowest_point_far_past_a_short_seen_stretch_is_fine_where_the_points_place_it() -> None:
+    """40 m seen next to a tower, the lowest point 120 m beyond them, placed within ~4 m by
+    the curvature the points show (random-24's good wires were set apart by a distance
+    rule); the same geometry with the lowest point undetermined is flagged."""
+    rng = np.random.default_rng(1)
+    s = np.arange(0.0, 40.01, 0.5)
+    chk = check_wire(fitted_wire(rng, Catenary(600.0, 160.0, 15.0), s, 0.03))
+    assert chk.ok, chk.reasons
+    s = np.arange(0.0, 30.01, 0.5)  # a = 3 km over 30 m: the lowest point is a guess
+    chk = check_wire(fitted_wire(rng, Catenary(3000.0, 300.0, 15.0), s, 0.05))
+    assert not chk.ok and "outside the 30 m" in " ".join(chk.reasons)
