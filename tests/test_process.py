@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import json
-import struct
 from pathlib import Path
 
+import laspy
 import numpy as np
 import pytest
 from conftest import run_cli, write_full_log
 
+from process.georef import find_geoid
 from process.outputs import reconstruction_json, write_outputs
 from process.paper_solver import PaperConfig, solve_paper
 from process.problem import eps_w, initial_state
@@ -75,17 +76,23 @@ def test_drone_outputs_follow_the_contract(drone) -> None:
     assert set(m["seconds"]) >= {"segmentation", "sfm", "optimization", "total"}
     gj = json.loads((result / "wires.geojson").read_text())
     assert len(gj["features"]) == len(on_disk["wires"])
-    lon, lat, alt = gj["features"][0]["geometry"]["coordinates"][0]
-    assert abs(lat - 43.7201) < 0.01 and abs(lon - 10.4011) < 0.01 and 10 < alt < 40
-    las = (result / "wires.las").read_bytes()
-    assert las[:4] == b"LASF"
-    n_pts = struct.unpack_from("<L", las, 107)[0]
-    assert n_pts == sum(len(w["points_enu_m"]) for w in on_disk["wires"])
-    assert len(las) == 227 + 20 * n_pts and las[227 + 15] == 14  # class 14: wire conductor
+    lon, lat, h = gj["features"][0]["geometry"]["coordinates"][0]
+    assert abs(lat - 43.7201) < 0.01 and abs(lon - 10.4011) < 0.01
+    # the height is the one its datum says: MSL (origin altitude + enu z), plus the
+    # geoid's undulation where the grid is installed (RFC 7946: ellipsoidal)
+    props = gj["features"][0]["properties"]
+    msl = on_disk["origin"]["alt_m"] + on_disk["wires"][0]["points_enu_m"][0][2]
+    geoid = find_geoid()
+    expect = msl if geoid is None else msl + float(geoid.undulation_m(lat, lon)[0])
+    assert h == pytest.approx(expect, abs=0.05), props["vertical_datum"]
+    las = laspy.read(result / "wires.las")
+    assert str(las.header.version) == "1.4" and las.header.parse_crs() is not None
+    assert len(las.points) == sum(len(w["points_enu_m"]) for w in on_disk["wires"])
+    assert set(np.unique(las.classification)) == {14}  # LAS 1.4 class 14: wire conductor
     page = report.read_text()
     assert "Sag profiles" in page and "<svg" in page
-    assert all((result / "overlays" / f"photo_{p['seq']:04d}.jpg").exists()
-               for p in truth["photos"])
+    # one self-contained file: every photo's overlay embedded
+    assert page.count('src="data:image/jpeg;base64,') == len(truth["photos"])
 
 
 @pytest.mark.slow
