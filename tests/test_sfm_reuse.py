@@ -3,13 +3,15 @@ and matches kept for a second run on the same photos and options, redone otherwi
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from capture.flightlog import Calibration
-from process.progress import Update
+from process import sfm
+from process.progress import Tracker, Update
 from process.sfm import SfmConfig, SfmError, run_sfm
 
 CAL = Calibration(480, 360, (400.0, 0, 239.5, 0, 400.0, 179.5, 0, 0, 1.0))
@@ -37,7 +39,10 @@ def _run(workdir: Path, cfg: SfmConfig) -> tuple[list[str], float]:
     return seen, seconds
 
 
-def test_progress_per_photo_and_pair_then_reuse(tmp_path: Path) -> None:
+def test_progress_per_photo_and_pair_then_reuse(tmp_path: Path, monkeypatch) -> None:
+    # every step reported, not only those 1 s apart: on an idle machine 2 small photos
+    # take less than the bar's 1 s refresh interval, and the 2-of-4 line was (rightly) skipped
+    monkeypatch.setattr(sfm, "Tracker", functools.partial(Tracker, min_interval_s=0.0))
     cfg = SfmConfig(max_num_features=2000)
     seen, _ = _run(tmp_path, cfg)
     counts = [(u.stage, u.done, u.total) for u in seen if isinstance(u, Update)]
