@@ -32,8 +32,15 @@ class Listener:
     def __init__(self) -> None:
         self.port = free_port()
         self.conn = connect(f"udpin:127.0.0.1:{self.port}", source_system=1, source_component=100)
-        # a big receive buffer: the test's Python receiver must not be the bottleneck
-        self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 32 * 1024 * 1024)
+        # a big receive buffer: the test's Python receiver must not be the bottleneck.
+        # SO_RCVBUF is capped by net.core.rmem_max (4 MiB here: 8% of a 10x replay was
+        # dropped under load); as root SO_RCVBUFFORCE (Linux's 33, not in Python's socket
+        # module) passes the cap
+        try:
+            self.conn.port.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33),
+                                      32 * 1024 * 1024)
+        except OSError:
+            self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 32 * 1024 * 1024)
         self.got: list[tuple[float, str, object]] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run)
