@@ -8,7 +8,6 @@ import signal
 import sys
 import tempfile
 import threading
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +15,7 @@ import numpy as np
 
 from .cameras import camera_names, make_camera
 from .clock import SystemClock
+from .config_file import read_toml_sections
 from .errors import WirescanError
 from .flightlog import CameraMount
 from .link import VehicleLink, load_signing_key
@@ -59,24 +59,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def load_config(path: str | None) -> dict[str, Any]:
     if path is None:
         return {}
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such config file") from None
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"{path}: cannot read config: {exc}") from None
-    for section, value in data.items():
-        if section not in CONFIG_KEYS:
-            raise ConfigError(f"{path}: unknown section [{section}]; known: "
-                              f"{', '.join(sorted(CONFIG_KEYS))}")
-        if not isinstance(value, dict):
-            raise ConfigError(f"{path}: {section} must be a table ([{section}]), not a value")
-        allowed = CONFIG_KEYS[section]
-        if allowed is not None:
-            unknown = sorted(set(value) - allowed)
-            if unknown:
-                raise ConfigError(f"{path}: unknown key(s) in [{section}]: {', '.join(unknown)}")
-    return data
+    return read_toml_sections(path, CONFIG_KEYS, ConfigError)
 
 
 def _number(path: str, section: str, key: str, value: Any, *, positive: bool = False,

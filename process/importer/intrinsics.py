@@ -25,11 +25,11 @@ The TOML (unknown sections and keys are errors)::
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from capture.config_file import read_toml_sections
 from capture.flightlog import Calibration
 
 from .dji_xmp import DjiXmp
@@ -48,20 +48,7 @@ CONFIG_KEYS = {
 def load_camera_toml(path: str | Path | None) -> dict[str, Any]:
     if path is None:
         return {}
-    try:
-        data = tomllib.loads(Path(path).read_text())
-    except FileNotFoundError:
-        raise ImportInputError(f"{path}: no such camera file") from None
-    except (OSError, ValueError) as exc:
-        raise ImportInputError(f"{path}: cannot read it as TOML: {exc}") from None
-    for section, value in data.items():
-        if section not in CONFIG_KEYS or not isinstance(value, dict):
-            raise ImportInputError(f"{path}: unknown section [{section}]; known: "
-                                   f"{', '.join(sorted(CONFIG_KEYS))}")
-        unknown = sorted(set(value) - CONFIG_KEYS[section])
-        if unknown:
-            raise ImportInputError(f"{path}: unknown key(s) in [{section}]: "
-                                   f"{', '.join(unknown)}")
+    data = read_toml_sections(path, CONFIG_KEYS, ImportInputError, "camera")
     cam = data.get("camera", {})
     if cam and not ({"focal_px"} <= set(cam) or {"fx", "fy"} <= set(cam)):
         raise ImportInputError(f"{path}: [camera] needs focal_px (or fx and fy)")
