@@ -6,7 +6,6 @@ import argparse
 import math
 import signal
 import sys
-import tempfile
 import threading
 from pathlib import Path
 from typing import Any
@@ -19,6 +18,7 @@ from .config_file import read_toml_sections
 from .errors import WirescanError
 from .flightlog import CameraMount
 from .link import VehicleLink, load_signing_key
+from .out_dir import output_folder
 from .pose_prior import PriorConfig
 from .recorder import CaptureFailed, CaptureSession, Trigger
 from .rotations import R_BODY_CAMERA_FORWARD, axis_angle_matrix, matrix_to_quat
@@ -130,23 +130,10 @@ def min_free_bytes_from(cfg: dict[str, Any], path: str = "config") -> int:
 
 def check_out_dir(out: str) -> Path:
     """The output folder, made if missing; refused unless a flight log can be written in it."""
-    path = Path(out)
-    if not out.strip():
-        raise WirescanError("--out: empty path")
-    if path.exists() and not path.is_dir():
-        raise WirescanError(f"--out {out}: exists and is not a folder")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise WirescanError(f"--out {out}: cannot create the folder: {exc.strerror}") from None
+    path = output_folder(out)
     log_path = path / "flight.mcap"
     if log_path.exists() and log_path.is_dir():
         raise WirescanError(f"--out {out}: {log_path} is a folder")
-    try:
-        with tempfile.TemporaryFile(dir=path):
-            pass
-    except OSError as exc:
-        raise WirescanError(f"--out {out}: cannot write there: {exc.strerror}") from None
     return path
 
 

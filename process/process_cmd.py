@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from dataclasses import replace
 from pathlib import Path
 
-from capture.errors import WirescanError
+from capture.out_dir import output_folder
 
 from .georef import Heights
 from .importer.import_cmd import add_import_options, flight_log_for
@@ -61,6 +60,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="flag every wire stretch with less clearance than M metres")
     p.add_argument("--ground", type=Path, default=None, metavar="LAS",
                    help="a surface of your own (LAS/LAZ with a CRS) for the clearance")
+    p.add_argument("--surface", type=Path, default=None, metavar="DSM.tif",
+                   help="a digital surface model of your own (GeoTIFF with a CRS; heights "
+                        "MSL or ellipsoidal, metres or feet) for the clearance")
     p.add_argument("--report-assets", action="store_true",
                    help="photos of the report in OUT/report-assets/ (default: embedded)")
     p.add_argument("--mcap", type=Path, default=None, metavar="OUT/result.mcap",
@@ -71,13 +73,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise WirescanError(f"{out}: cannot create the output folder: {exc.strerror}") from None
-    if not os.access(out, os.W_OK):
-        raise WirescanError(f"{out}: the output folder is not writable")
+    out = output_folder(args.out, option="-o")
     base = ProcessConfig()
     cfg = ProcessConfig(solver=args.solver, planes=args.planes, gcp_file=args.gcp,
                         refine_cameras=args.refine_cameras,
@@ -87,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
                                       max_evaluations=args.max_evaluations))
     opts = OutputOptions(crs=args.crs, heights=Heights(args.heights),
                          clearance_min_m=args.clearance_min, ground_las=args.ground,
+                         surface_dsm=args.surface,
                          report_assets=args.report_assets, mcap=args.mcap,
                          dense_surface=not args.no_dense_surface)
     check_output_options(opts)  # a wrong --crs or a missing geoid: before the long run

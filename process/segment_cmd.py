@@ -16,8 +16,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from capture.errors import WirescanError
 from capture.flightlog import FlightLog
+from capture.out_dir import output_folder
 
 from .segment import METHODS, SegmentationError, SegmentConfig, segment
 from .wires2d import draw_overlay
@@ -60,11 +60,7 @@ def _photos(inputs: list[str]) -> Iterator[tuple[str, np.ndarray]]:
 
 def run(args: argparse.Namespace) -> int:
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # we report in our words
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise WirescanError(f"{out}: cannot create output folder: {exc.strerror}") from None
+    out = output_folder(args.out, option="-o")
     cfg = SegmentConfig(method=args.method)
     n = 0
     for stem, img in _photos(args.inputs):

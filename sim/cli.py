@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from capture.out_dir import output_folder
+
 from .scene import Scene, SceneError, builtin_scenes, cap_megapixels, load_scene
 
 
@@ -129,14 +131,7 @@ def run_world(args: argparse.Namespace) -> int:
 
 
 def _out_dir(text: str) -> Path:
-    out = Path(text)
-    if out.exists() and not out.is_dir():
-        raise SceneError(f"--out {out}: a file, not a directory")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise SceneError(f"--out {out}: cannot create it: {exc.strerror}") from None
-    return out
+    return output_folder(text, error=SceneError)
 
 
 def run_replay(args: argparse.Namespace) -> int:
