@@ -171,7 +171,6 @@ def read_ground_las(path: str | Path, georef) -> Surface:
     """A user's LAS/LAZ surface in ``enu`` (its CRS from its WKT/GeoTIFF VLR; heights
     as that CRS says; class 2 ground only where the file classifies ground)."""
     import laspy
-    from pyproj import Transformer
 
     p = Path(path)
     if not p.is_file():
@@ -191,6 +190,14 @@ def read_ground_las(path: str | Path, georef) -> Surface:
     cls = np.asarray(las.classification)
     if np.any(cls == 2):
         xyz = xyz[cls == 2]
+    return _surface_in_enu(xyz, crs, georef, f"--ground {p}", p.name)
+
+
+def _surface_in_enu(xyz: np.ndarray, crs, georef, what: str, name: str) -> Surface:
+    """Points (x, y, height) in ``crs`` (its vertical part, if any, saying what the
+    heights are) as a Surface in ``enu``."""
+    from pyproj import Transformer
+
     vertical = _vertical_kind(crs)
     t = Transformer.from_crs(crs.sub_crs_list[0] if crs.is_compound else crs, "EPSG:4326",
                              always_xy=True)
@@ -198,15 +205,83 @@ def read_ground_las(path: str | Path, georef) -> Surface:
     h = xyz[:, 2]
     if vertical == "ellipsoidal":
         if georef.geoid is None:
-            raise SurfaceError(f"--ground {p}: its heights are ellipsoidal, and no geoid grid "
+            raise SurfaceError(f"{what}: its heights are ellipsoidal, and no geoid grid "
                                f"is installed to compare them with the log's (mean sea level)")
         h = h - georef.geoid.undulation_m(lat, lon)
     elif vertical not in ("EGM96", "unstated"):
-        raise SurfaceError(f"--ground {p}: its heights ({vertical}) are neither EGM96 nor "
+        raise SurfaceError(f"{what}: its heights ({vertical}) are neither EGM96 nor "
                            f"ellipsoidal; wirescan converts only those")
-    note = (f"{p.name} states no vertical datum (a 2D CRS): its heights were taken as mean "
+    note = (f"{name} states no vertical datum (a 2D CRS): its heights were taken as mean "
             f"sea level (EGM96)" if vertical == "unstated" else "")
-    return Surface(p.name, georef.to_enu(lat, lon, h), note)
+    return Surface(name, georef.to_enu(lat, lon, h), note)
+
+
+# a DSM's vertical unit (GDAL's band unit type or the vertical CRS's axis unit) in metres
+_UNIT_M = {"": 1.0, "m": 1.0, "metre": 1.0, "meter": 1.0, "metres": 1.0, "meters": 1.0,
+           "ft": 0.3048, "foot": 0.3048, "feet": 0.3048, "international foot": 0.3048,
+           "us survey foot": 1200 / 3937, "us_survey_foot": 1200 / 3937,
+           "ftus": 1200 / 3937, "foot_us": 1200 / 3937}
+DSM_MARGIN_M = 10.0  # read the DSM this far beyond the wires (the 2 m cell + their swing)
+
+
+def read_surface_dsm(path: str | Path, georef, near_enu_m: np.ndarray | None = None
+                     ) -> Surface:
+    """A user's digital surface model (GeoTIFF, any raster GDAL reads) in ``enu``, one
+    point per cell centre (rasterio). Its CRS from the file; heights as its vertical CRS
+    says (a 2D CRS: taken as MSL, said), in its vertical unit (the band's unit type, else
+    the vertical CRS's axis unit: metres or feet); nodata cells left out. With
+    ``near_enu_m`` (the wires' points) only the window around them is read."""
+    import rasterio
+    import rasterio.errors
+    from pyproj import CRS, Transformer
+    from rasterio.transform import xy
+    from rasterio.windows import Window, from_bounds
+
+    p = Path(path)
+    what = f"--surface {p}"
+    if not p.is_file():
+        raise SurfaceError(f"{what}: no such file")
+    if georef is None:
+        raise SurfaceError(f"{what}: the flight log has no origin, so the wires are "
+                           f"not on Earth to compare with it")
+    try:
+        src = rasterio.open(p)
+    except rasterio.errors.RasterioIOError as exc:
+        raise SurfaceError(f"{what}: not a raster rasterio can read ({exc})") from None
+    with src:
+        if src.crs is None:
+            raise SurfaceError(f"{what}: the file names no CRS; wirescan cannot place it")
+        crs = CRS.from_wkt(src.crs.to_wkt())
+        horiz = crs.sub_crs_list[0] if crs.is_compound else crs
+        if horiz.is_geographic:
+            raise SurfaceError(f"{what}: its grid is in degrees ({horiz.name}); give a DSM "
+                               f"in a projected CRS (metres or feet)")
+        unit = (src.units[0] or "").strip().lower() if src.units else ""
+        if not unit and crs.is_compound:
+            unit = crs.sub_crs_list[1].axis_info[0].unit_name.lower()
+        if unit not in _UNIT_M:
+            raise SurfaceError(f"{what}: its heights are in '{unit}', not metres or feet")
+        window = Window(0, 0, src.width, src.height)
+        if near_enu_m is not None and len(near_enu_m):
+            g = georef.geodetic(np.asarray(near_enu_m, float))
+            x, y = Transformer.from_crs("EPSG:4326", horiz, always_xy=True).transform(
+                g.lon_deg, g.lat_deg)
+            m = DSM_MARGIN_M / horiz.axis_info[0].unit_conversion_factor
+            window = from_bounds(x.min() - m, y.min() - m, x.max() + m, y.max() + m,
+                                 src.transform).round_offsets().round_lengths()
+            try:
+                window = window.intersection(Window(0, 0, src.width, src.height))
+            except rasterio.errors.WindowError:
+                raise SurfaceError(f"{what}: the DSM does not cover the wires") from None
+        z = src.read(1, window=window, masked=True).astype(float)
+        tr = src.window_transform(window)
+    rows, cols = np.nonzero(~np.ma.getmaskarray(z))
+    if not len(rows):
+        raise SurfaceError(f"{what}: no data under the wires (every cell is nodata)")
+    xs, ys = xy(tr, rows, cols, offset="center")
+    h_m = np.asarray(z[rows, cols], float) * _UNIT_M[unit]
+    xyz = np.column_stack([np.asarray(xs, float), np.asarray(ys, float), h_m])
+    return _surface_in_enu(xyz, crs, georef, what, p.name)
 
 
 def _vertical_kind(crs) -> str:

@@ -30,7 +30,7 @@ import numpy as np
 
 from capture.rotations import matrix_to_quat, rotation_angle_deg
 
-from .clearance import Surface, WireClearance, read_ground_las, wire_clearance
+from .clearance import Surface, WireClearance, read_ground_las, read_surface_dsm, wire_clearance
 from .georef import Georef, Heights
 from .plausibility import Plausibility, check_wire
 from .reconstruct import Reconstruction
@@ -48,6 +48,7 @@ class OutputOptions:
     heights: Heights = Heights.MSL  # which heights the LAS carries
     clearance_min_m: float | None = None  # flag every stretch below it
     ground_las: Path | None = None  # a surface of the user's (LAS/LAZ with a CRS)
+    surface_dsm: Path | None = None  # a DSM of the user's (GeoTIFF with a CRS, rasterio)
     report_assets: bool = False  # images in OUT/report-assets/ instead of embedded
     mcap: Path | None = None  # write the result as a foxglove.SceneUpdate here
     # a dense surface under the wires by stereo on neighbouring photos (dense_surface.py;
@@ -89,6 +90,8 @@ def check_output_options(opts: OutputOptions) -> None:
     Georef(0.0, 0.0, 0.0, opts.crs, opts.heights)  # a CRS pyproj knows; a geoid if needed
     if opts.ground_las is not None and not Path(opts.ground_las).is_file():
         raise SurfaceError(f"--ground {opts.ground_las}: no such file")
+    if opts.surface_dsm is not None and not Path(opts.surface_dsm).is_file():
+        raise SurfaceError(f"--surface {opts.surface_dsm}: no such file")
     if opts.clearance_min_m is not None and not opts.clearance_min_m > 0:
         raise SurfaceError(f"--clearance-min {opts.clearance_min_m:g}: give a positive "
                            f"distance in metres")
@@ -133,6 +136,12 @@ def assess(rec: Reconstruction, opts: OutputOptions = OutputOptions()) -> Assess
                                 "wires; clearance is to the SfM points only")
     if opts.ground_las is not None:
         s = read_ground_las(opts.ground_las, georef)
+        surfaces.append(s)
+        if s.note:
+            warnings.append(s.note)
+    if opts.surface_dsm is not None:
+        near = np.vstack([w.points_enu for w in rec.wires]) if rec.wires else None
+        s = read_surface_dsm(opts.surface_dsm, georef, near)
         surfaces.append(s)
         if s.note:
             warnings.append(s.note)

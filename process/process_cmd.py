@@ -60,6 +60,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="flag every wire stretch with less clearance than M metres")
     p.add_argument("--ground", type=Path, default=None, metavar="LAS",
                    help="a surface of your own (LAS/LAZ with a CRS) for the clearance")
+    p.add_argument("--surface", type=Path, default=None, metavar="DSM.tif",
+                   help="a digital surface model of your own (GeoTIFF with a CRS; heights "
+                        "MSL or ellipsoidal, metres or feet) for the clearance")
     p.add_argument("--report-assets", action="store_true",
                    help="photos of the report in OUT/report-assets/ (default: embedded)")
     p.add_argument("--mcap", type=Path, default=None, metavar="OUT/result.mcap",
@@ -80,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
                                       max_evaluations=args.max_evaluations))
     opts = OutputOptions(crs=args.crs, heights=Heights(args.heights),
                          clearance_min_m=args.clearance_min, ground_las=args.ground,
+                         surface_dsm=args.surface,
                          report_assets=args.report_assets, mcap=args.mcap,
                          dense_surface=not args.no_dense_surface)
     check_output_options(opts)  # a wrong --crs or a missing geoid: before the long run

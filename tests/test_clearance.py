@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 from synthetic_reconstruction import PLANE_X_M, synthetic_reconstruction
 
-from process.clearance import SurfaceError, read_ground_las, violations, wire_clearance
+from process.clearance import (
+    SurfaceError,
+    read_ground_las,
+    read_surface_dsm,
+    violations,
+    wire_clearance,
+)
 from process.georef import Georef, find_geoid
 from process.outputs import OutputOptions, assess
 
@@ -109,3 +115,168 @@ def test_violations_are_stretches() -> None:
     wc = WireClearance(0, "x", s, np.column_stack([s, s, s]), v, v, np.full(10, 0.1))
     out = violations(wc, 5.0)
     assert [(o["length_m"], o["certain"]) for o in out] == [(2.0, True), (0.0, False)]
+
+
+# -- --surface DSM.tif, written with rasterio from the simulator's truth ----------------
+
+DSM_CELL_M = 0.5  # a utility's DSM: 0.25-1 m cells
+
+
+@pytest.fixture(scope="module")
+def forest(tmp_path_factory):
+    """A randomised world with trees and bushes under the line (seed 3: 171 trees and 85
+    bushes in the corridor), its true surface around one span's middle wire, and that
+    wire as a WireResult (its true points; its catenary in the wire's own plane)."""
+    from process.catenary import Catenary
+    from process.wire_fit import WireResult
+    from sim.random_scene import random_scene
+    from sim.truth_surface import true_surface
+    from sim.world import build_world
+
+    scene = random_scene(3)
+    world = build_world(scene)
+    tw = max(world.wires, key=lambda w: sum(t.under_line for t in world.trees
+                                            if np.linalg.norm(t.base_enu_m[:2] - w.vertex_enu_m[:2]) < 40))
+    pts = np.asarray(tw.points_enu_m, float)
+    n = np.asarray(tw.plane_normal_enu, float)
+    along = np.array([-n[1], n[0], 0.0])
+    s = pts @ along
+    if s[-1] < s[0]:
+        along, s = -along, -s
+    cat = tw.catenary
+    s_start = float(np.asarray(tw.span_start_enu_m) @ along)  # the truth's s from span start
+    wire = WireResult(0, n, float(tw.plane_offset_m), along, pts,
+                      Catenary(cat.a_m, cat.s0_m + s_start, cat.z0_m), (s.min(), s.max()),
+                      0.0, 0.0, [], len(pts), 0)
+    lo = pts[:, :2].min(axis=0) - 15
+    hi = pts[:, :2].max(axis=0) + 15
+    return scene, world, tw, wire, true_surface(world, lo, hi)
+
+
+def write_dsm(path, georef: Georef, surface_enu: np.ndarray, crs, unit_m: float = 1.0,
+              unit_name: str | None = None, heights: str = "msl") -> np.ndarray:
+    """The highest true surface point in every DSM_CELL_M cell of ``crs`` (a DSM as a
+    utility's LiDAR gives it), heights in units of ``unit_m`` metres, nodata where no
+    point fell. Returns the DSM as ``enu`` points (each cell's top at its centre), worked
+    out here independently of the reader: the reference the reader must reproduce."""
+    import rasterio
+    from pyproj import Transformer
+    from rasterio.transform import from_origin
+
+    horiz = crs.sub_crs_list[0] if crs.is_compound else crs
+    g = georef.geodetic(surface_enu)
+    h = g.height_msl_m if heights == "msl" else g.height_ellipsoidal_m
+    to_xy = Transformer.from_crs("EPSG:4326", horiz, always_xy=True)
+    x, y = to_xy.transform(g.lon_deg, g.lat_deg)
+    x0, y1 = np.floor(x.min()), np.ceil(y.max())
+    col = ((x - x0) / DSM_CELL_M).astype(int)
+    row = ((y1 - y) / DSM_CELL_M).astype(int)
+    z = np.full((row.max() + 1, col.max() + 1), -np.inf)
+    np.maximum.at(z, (row, col), h / unit_m)
+    nodata = -9999.0
+    r, c = np.nonzero(np.isfinite(z))
+    z[~np.isfinite(z)] = nodata
+    z = z.astype(np.float32)
+    with rasterio.open(path, "w", driver="GTiff", width=z.shape[1], height=z.shape[0],
+                       count=1, dtype="float32", crs=crs.to_wkt(), nodata=nodata,
+                       transform=from_origin(x0, y1, DSM_CELL_M, DSM_CELL_M)) as dst:
+        dst.write(z, 1)
+        if unit_name:
+            dst.units = (unit_name,)
+    lon, lat = to_xy.transform(x0 + (c + 0.5) * DSM_CELL_M, y1 - (r + 0.5) * DSM_CELL_M,
+                               direction="INVERSE")
+    h_cell = z[r, c].astype(float) * unit_m
+    if heights != "msl":
+        h_cell = h_cell - georef.geoid.undulation_m(lat, lon)
+    return georef.to_enu(lat, lon, h_cell)
+
+
+def _dsm_vs_truth(forest, path, georef, dsm_enu):
+    """Our clearance over the DSM as read against (a) the same DSM placed here: the
+    reader's CRS, datum and units; (b) the true surface itself: what a 0.5 m DSM costs."""
+    from sim.truth_surface import true_clearance
+
+    _, _, tw, wire, truth_surface = forest
+    surface = read_surface_dsm(path, georef, wire.points_enu)
+    wc = wire_clearance(0, wire, surface, minimum_m=None)
+    same = true_clearance(wc.points_enu, wc.points_enu, dsm_enu)  # the same wire metres
+    true = true_clearance(wc.points_enu, np.asarray(tw.points_enu_m), truth_surface)
+    ok = np.isfinite(wc.vertical_m) & np.isfinite(same)
+    assert ok.mean() > 0.99  # a DSM covers every metre
+    # the reader against the DSM: float32 heights (~2e-6 m at 30 m), pyproj both ways
+    # (< 1 mm), a point on the 2 m cell's rim in or out (< 1 mm x the ground's slope)
+    d = np.abs(wc.vertical_m[ok] - same[ok])
+    assert np.max(d) < 0.005
+    return surface, wc, true, ok
+
+
+def test_a_dsm_geotiff_of_the_true_forest_gives_the_true_clearance(forest, tmp_path) -> None:
+    scene, *_, truth_surface = forest
+    g = Georef(*scene.origin)
+    path = tmp_path / "dsm.tif"
+    dsm = write_dsm(path, g, truth_surface, g.crs_horizontal)
+    surface, wc, true, ok = _dsm_vs_truth(forest, path, g, dsm)
+    assert "states no vertical datum" in surface.note  # a 2D CRS: taken as MSL, said
+    err = np.abs(wc.vertical_m[ok] - true[ok])
+    # against the true surface: the DSM keeps each 0.5 m cell's top at its centre, a point
+    # moves <= 0.35 m sideways; on the scene's ground (slope 9.6 % along, 2.8 % across)
+    # that is <= 0.04 m; a crown (the renderer's vertical quads) that the cell's rim cuts
+    # is in or out of the 2 m cell whole: metres of many metres' error, a few per cent
+    p50, p90, worst = np.percentile(err, [50, 90, 100])
+    print(f"DSM vs truth: p50 {p50:.4f} p90 {p90:.4f} max {worst:.4f} m, "
+          f"> 0.3 m: {np.mean(err > 0.3):.3f}")
+    assert np.percentile(err, 50) < 0.04
+    assert np.mean(err > 0.3) < 0.1
+    assert (true < wc.vertical_m.max()).all()  # something lies under the line
+    assert np.nanmin(true) < np.nanmax(true) - 3  # trees: not flat ground
+
+
+@pytest.mark.skipif(find_geoid() is None, reason="no EGM96 geoid grid installed")
+def test_a_dsm_in_feet_with_ellipsoidal_heights_is_converted(forest, tmp_path) -> None:
+    scene, _, _, _, truth_surface = forest
+    g = Georef(*scene.origin)
+    path = tmp_path / "dsm_ft.tif"
+    dsm = write_dsm(path, g, truth_surface, g.crs_horizontal.to_3d(),
+                    unit_m=0.3048, unit_name="ft", heights="ellipsoidal")
+    surface, *_ = _dsm_vs_truth(forest, path, g, dsm)
+    assert surface.note == ""
+
+
+def test_a_dsm_in_egm96_feet_via_its_compound_crs(forest, tmp_path) -> None:
+    """A compound CRS with EPSG:5773 (EGM96 height) says MSL; the band's unit type (US
+    survey feet) says the unit."""
+    from pyproj import CRS
+
+    scene, _, _, _, truth_surface = forest
+    g = Georef(*scene.origin)
+    crs = CRS.from_user_input(f"EPSG:{g.crs_horizontal.to_epsg()}+5773")
+    path = tmp_path / "dsm_c.tif"
+    dsm = write_dsm(path, g, truth_surface, crs, unit_m=1200 / 3937,
+                    unit_name="US survey foot")
+    surface, *_ = _dsm_vs_truth(forest, path, g, dsm)
+    assert surface.note == ""
+
+
+def test_dsm_mistakes_are_one_line(forest, tmp_path) -> None:
+    import rasterio
+    from rasterio.transform import from_origin
+
+    scene, _, _, wire, _ = forest
+    g = Georef(*scene.origin)
+    with pytest.raises(SurfaceError, match="no such file"):
+        read_surface_dsm(tmp_path / "missing.tif", g)
+    (tmp_path / "text.tif").write_text("not a raster")
+    with pytest.raises(SurfaceError, match="not a raster"):
+        read_surface_dsm(tmp_path / "text.tif", g)
+    z = np.zeros((4, 4), np.float32)
+    with rasterio.open(tmp_path / "nocrs.tif", "w", driver="GTiff", width=4, height=4,
+                       count=1, dtype="float32", transform=from_origin(0, 4, 1, 1)) as d:
+        d.write(z, 1)
+    with pytest.raises(SurfaceError, match="names no CRS"):
+        read_surface_dsm(tmp_path / "nocrs.tif", g)
+    with rasterio.open(tmp_path / "far.tif", "w", driver="GTiff", width=4, height=4,
+                       count=1, dtype="float32", crs="EPSG:32632",
+                       transform=from_origin(100000, 4000000, 1, 1)) as d:
+        d.write(z, 1)
+    with pytest.raises(SurfaceError, match="does not cover the wires"):
+        read_surface_dsm(tmp_path / "far.tif", g, wire.points_enu)
