@@ -11,8 +11,10 @@
 - ``wires.las``: LAS 1.4 (laspy), the output CRS (``--crs``, default UTM) with
   the chosen heights in a WKT VLR; class 14 (wire - conductor) for each wire,
   doubtful wires as class 1 with the *withheld* flag; point source = wire id.
-  Class 13 (shield wire) and 15 (tower) are not written: ``process`` does not
-  tell a shield wire from a conductor, nor detect towers.
+  Class 13 (shield wire) for the wires the line's geometry tells apart as shield
+  wires, 15 (tower) for the points of each support found standing under the wires'
+  ends (point source = 1000 + support index); ``supports.py`` says when neither
+  is assigned (``line.notes`` in reconstruction.json).
 - ``wires.kml`` (Google Earth; see ``kml.py``), ``wires.ply`` (enu metres,
   ASCII), ``colmap/`` (the SfM model as a COLMAP model folder, enu metres),
   ``clearance.geojson`` (every wire metre with its clearance).
@@ -34,12 +36,14 @@ from .clearance import Surface, WireClearance, read_ground_las, read_surface_dsm
 from .georef import Georef, Heights
 from .plausibility import Plausibility, check_wire
 from .reconstruct import Reconstruction
+from .supports import LineModel, line_model
 from .wire_fit import height_above_ground
 
 LAS_CLASS_UNCLASSIFIED = 1
-LAS_CLASS_SHIELD_WIRE = 13  # not written: no shield wire is told apart (see above)
+LAS_CLASS_SHIELD_WIRE = 13  # where supports.py tells them apart
 LAS_CLASS_WIRE_CONDUCTOR = 14
-LAS_CLASS_TOWER = 15  # not written: no tower is detected
+LAS_CLASS_TOWER = 15  # the points of the supports supports.py finds standing
+TOWER_SOURCE_ID = 1000  # LAS point source id of support k: 1000 + k (wires: their id)
 
 
 @dataclass(frozen=True)
@@ -67,6 +71,7 @@ class Assessment:
     surfaces: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)  # the run's and the assessment's
     dense: dict | None = None  # how the dense surface was built (pairs, points)
+    line: LineModel | None = None  # spans, shield wires, supports (supports.py)
 
     def plausible(self, i: int) -> bool:
         return self.checks[i].ok
@@ -108,10 +113,7 @@ def assess(rec: Reconstruction, opts: OutputOptions = OutputOptions()) -> Assess
                         "recorded, ellipsoidal heights are not given (apt-get install "
                         "proj-data)")
     checks = [check_wire(w) for w in rec.wires]
-    for i, c in enumerate(checks):
-        if not c.ok:
-            warnings.append(f"wire {i} is implausible and kept apart from the wires: "
-                            + "; ".join(c.reasons))
+    dense_points = np.zeros((0, 3))
     surfaces: list[Surface] = []
     if rec.sfm_points is not None and len(rec.sfm_points):
         surfaces.append(Surface("SfM points", np.asarray(rec.sfm_points, float)))
@@ -129,6 +131,7 @@ def assess(rec: Reconstruction, opts: OutputOptions = OutputOptions()) -> Assess
         else:
             dense_info = {"pairs_used": ds.pairs_used, "pairs_skipped": ds.pairs_skipped,
                           "points": len(ds.points_enu)}
+            dense_points = ds.points_enu
             if len(ds.points_enu):
                 surfaces.append(Surface("dense stereo", ds.points_enu))
             else:
@@ -145,6 +148,11 @@ def assess(rec: Reconstruction, opts: OutputOptions = OutputOptions()) -> Assess
         surfaces.append(s)
         if s.note:
             warnings.append(s.note)
+    line = _line_model(rec, checks, dense_points)
+    for i, c in enumerate(checks):
+        if not c.ok:
+            warnings.append(f"wire {i} is implausible and kept apart from the wires: "
+                            + "; ".join(c.reasons))
     clearance = [[wire_clearance(i, w, s, opts.clearance_min_m) for s in surfaces]
                  for i, w in enumerate(rec.wires)]
     for i, per in enumerate(clearance):
@@ -155,7 +163,31 @@ def assess(rec: Reconstruction, opts: OutputOptions = OutputOptions()) -> Assess
                     f"the {v['threshold_m']:g} m clearance to the {wc.surface} (lowest "
                     f"{v['min_vertical_m']:.2f} ± {v['sigma_m']:.2f} m)")
     return Assessment(georef, checks, clearance, [s.name for s in surfaces], dedupe(warnings),
-                      dense_info)
+                      dense_info, line)
+
+
+def _line_model(rec: Reconstruction, checks: list[Plausibility], dense_points: np.ndarray
+                ) -> LineModel:
+    """Shield wires, supports and the span-vs-supports check (supports.py) over the
+    plausible wires; a wire inconsistent with the supports joins the implausible ones
+    (its reasons added). Indices in the result: into ``rec.wires``."""
+    good = [i for i, c in enumerate(checks) if c.ok]
+    sfm = np.zeros((0, 3)) if rec.sfm_points is None else np.asarray(rec.sfm_points, float)
+    pts = np.vstack([sfm, np.asarray(dense_points, float).reshape(-1, 3)])
+    sig = np.array([checks[i].uncertainty.lowest_m if checks[i].uncertainty is not None
+                    and np.isfinite(checks[i].uncertainty.lowest_m) else 0.1 for i in good])
+    m = line_model([rec.wires[i] for i in good], pts, sig)
+    back = dict(enumerate(good))
+    for k, reasons in m.inconsistent.items():
+        checks[back[k]].ok = False
+        checks[back[k]].reasons += reasons
+    for c in checks:
+        c.supports_checked = bool(m.supports)
+    for s in m.supports:
+        s.wire_ends = [(back[i], e) for i, e in s.wire_ends]
+    return LineModel([[back[i] for i in sp] for sp in m.spans],
+                     sorted(back[i] for i in m.shield_wires), m.supports,
+                     {back[k]: v for k, v in m.inconsistent.items()}, m.notes)
 
 
 def _r(v: Any, nd: int = 4) -> Any:
@@ -198,6 +230,7 @@ def _wire_json(rec: Reconstruction, a: Assessment, i: int) -> dict[str, Any]:
             "inlier_points": w.inliers, "outlier_points": w.outliers,
             "uncertainty": None if chk.uncertainty is None else chk.uncertainty.to_json(),
             "plausibility": chk.to_json(), "lowest_point": lowest,
+            "kind": _kind(a, i),
             "clearance": [wc.to_json() for wc in a.clearance[i]]}
 
 
@@ -228,11 +261,18 @@ def reconstruction_json(rec: Reconstruction, opts: OutputOptions = OutputOptions
             "doubtful_wires": [w for w, c in zip(wires, a.checks) if not c.ok],
             "cameras": cams, "metrics": _clean(rec.metrics), "warnings": a.warnings,
             "georeferencing": None if a.georef is None else a.georef.to_json(),
+            "line": None if a.line is None else a.line.to_json(),
             "clearance": {"surfaces": a.surfaces, "threshold_m": opts.clearance_min_m,
                           "dense_surface": a.dense,
                           "method": "per wire metre: height over the highest surface point "
                                     "within 2 m horizontally and under the wire; shortest: "
                                     "3D distance to the nearest such point"}}
+
+
+def _kind(a: Assessment, i: int) -> str:
+    """"shield" where the line's geometry tells it (supports.py), else "conductor"
+    (LAS class 14: every wire not told apart as a shield wire)."""
+    return "shield" if a.line is not None and i in a.line.shield_wires else "conductor"
 
 
 def _clean(v: Any) -> Any:
@@ -324,6 +364,8 @@ def write_las(path: Path, rec: Reconstruction, a: Assessment) -> None:
     import laspy
 
     pts = [(p, i) for i, w in enumerate(rec.wires) for p in w.points_enu]
+    for k, sup in enumerate(a.line.supports if a.line else []):
+        pts += [(p, TOWER_SOURCE_ID + k) for p in sup.points_enu]
     enu = np.array([p for p, _ in pts], float).reshape(-1, 3)
     ids = np.array([i for _, i in pts], int)
     header = laspy.LasHeader(point_format=6, version="1.4")
@@ -340,9 +382,13 @@ def write_las(path: Path, rec: Reconstruction, a: Assessment) -> None:
     header.offsets = np.floor(xyz.min(axis=0)) if len(xyz) else np.zeros(3)
     las = laspy.LasData(header)
     las.x, las.y, las.z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
-    ok = np.array([a.checks[i].ok for i in ids], bool)
-    las.classification = np.where(ok, LAS_CLASS_WIRE_CONDUCTOR,
-                                  LAS_CLASS_UNCLASSIFIED).astype(np.uint8)
+    tower = ids >= TOWER_SOURCE_ID
+    ok = np.array([True if i >= TOWER_SOURCE_ID else a.checks[i].ok for i in ids], bool)
+    shield = np.isin(ids, a.line.shield_wires if a.line else [])
+    cls = np.where(tower, LAS_CLASS_TOWER, np.where(
+        ok, np.where(shield, LAS_CLASS_SHIELD_WIRE, LAS_CLASS_WIRE_CONDUCTOR),
+        LAS_CLASS_UNCLASSIFIED))
+    las.classification = cls.astype(np.uint8)
     las.withheld = ~ok
     las.point_source_id = ids.astype(np.uint16)
     las.write(str(path))

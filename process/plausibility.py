@@ -21,8 +21,11 @@ A wire is *implausible* (kept apart in every output and said in words) when:
 - its sag is under twice its own standard deviation (not measured);
 - no catenary fits it at all.
 
-Spans are not checked against the supports: ``process`` does not detect the
-towers (their positions are not known), and says so in the report.
+A wire is also implausible when its span is inconsistent with the supports
+found from the wires and the points (``supports.py``: its stretch runs on past
+a support, or its catenary reaches a support above the support's top or under
+the ground); ``supports_checked`` says whether any support was found to check
+it with (where the photos do not reach the towers, none is).
 """
 
 from __future__ import annotations
@@ -69,10 +72,11 @@ class Plausibility:
     ok: bool
     reasons: list[str] = field(default_factory=list)
     uncertainty: CatenaryUncertainty | None = None
+    supports_checked: bool = False  # whether supports were found to check the span with
 
     def to_json(self) -> dict:
         return {"ok": self.ok, "reasons": self.reasons,
-                "supports_checked": False}
+                "supports_checked": self.supports_checked}
 
 
 def _lowest(cat: Catenary, s1: float, s2: float) -> float:
