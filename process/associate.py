@@ -53,6 +53,9 @@ class Association:
     warnings: list[str] = field(default_factory=list)
     # (curve, its group, the other group, px to its own, px to the other)
     ambiguous: list[tuple[Curve, int, int, float, float]] = field(default_factory=list)
+    # the work done: (curve pair, plane) medians measured of all the sweep could measure
+    pairs_measured: int = 0
+    pairs_possible: int = 0
 
     def ambiguity_warnings(self, kept: set[int]) -> list[str]:
         """In words, for the groups that were kept as wires."""
@@ -202,18 +205,9 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
             sc.append(camera.focal_px / max(delta, 1e-6))
         cast_sz.append(row)
         scale.append(sc)
-    trees = [[cKDTree(sz) if sz is not None else None for sz in row] for row in cast_sz]
+    trees = _LazyTrees(cast_sz)
 
-    n = len(curves)
-    cost = np.full((n, n, len(dists)), np.inf)
-    for a in range(n):
-        for b in range(a + 1, n):
-            if curves[a].seq == curves[b].seq:
-                continue
-            for k in range(len(dists)):
-                c = _pair_cost(cast_sz[a][k], trees[b][k], cast_sz[b][k], trees[a][k], cfg)
-                if np.isfinite(c):
-                    cost[a, b, k] = cost[b, a, k] = c * 0.5 * (scale[a][k] + scale[b][k])
+    cost, evaluated = _sweep_costs(curves, cast_sz, trees, np.asarray(scale), tol, cfg)
     # the sweep's planes lie ~10 % of the depth apart: a pair of one wire seen over a long
     # baseline agrees only near its own plane and scores several px on the planes either
     # side of it, while two different wires seen from neighbouring photos can agree on some
@@ -225,6 +219,10 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
     groups = _reassign(curves, _group(curves, cost, cast_sz, tol, best), best, cost,
                        cast_sz, tol, cfg)
     out = Association([], [], phi)
+    out.pairs_measured = evaluated
+    out.pairs_possible = len(dists) * sum(
+        1 for a in range(len(curves)) for b in range(a + 1, len(curves))
+        if curves[a].seq != curves[b].seq)
     kept = []
     for g in groups:
         if len({curves[i].seq for i in g}) < 2:
@@ -244,9 +242,73 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
     return out
 
 
-def _pair_cost(sz_a, tree_b, sz_b, tree_a, cfg: AssociationConfig) -> float:
+class _LazyTrees:
+    """cKDTree of a cast curve on a plane, built when a pair first needs it (most pairs
+    are settled by their extents on the plane alone)."""
+
+    def __init__(self, cast_sz) -> None:
+        self.cast_sz = cast_sz
+        self.built: dict[tuple[int, int], cKDTree] = {}
+
+    def __getitem__(self, ik: tuple[int, int]) -> cKDTree | None:
+        if ik not in self.built:
+            sz = self.cast_sz[ik[0]][ik[1]]
+            self.built[ik] = cKDTree(sz) if sz is not None else None
+        return self.built[ik]
+
+
+def _sweep_costs(curves: list[Curve], cast_sz, trees: _LazyTrees, scale: np.ndarray,
+                 tol: float, cfg: AssociationConfig) -> tuple[np.ndarray, int]:
+    """Every pair's agreement (px) on every plane of the sweep, and how many (pair, plane)
+    medians were measured. A pair is measured on a plane only where its two cast curves
+    could agree there: they overlap along the wire by ``min_overlap`` (else inf, as the
+    median would be), and their heights on the plane come within ``2 tol`` (the loosest
+    test any agreement meets: ``_compatible``'s worst pair); else the gap between their
+    heights, a lower bound of the median that fails every test as the median would. So a
+    curve is measured only against the curves its photos share a view of, at the depths
+    where they share it: on a pass the work grows with the photos, not their square."""
+    n, K = len(curves), len(scale[0]) if len(scale) else 0
+    box = np.full((n, K, 4), np.nan)  # s_min, s_max, z_min, z_max per curve and plane
+    for i, row in enumerate(cast_sz):
+        for k, sz in enumerate(row):
+            if sz is not None:
+                box[i, k] = (sz[:, 0].min(), sz[:, 0].max(), sz[:, 1].min(), sz[:, 1].max())
+    seq = np.array([cv.seq for cv in curves])
+    cost = np.full((n, n, K), np.inf)
+    evaluated = 0
+    need = max(cfg.min_overlap, 1e-12)
+    with np.errstate(invalid="ignore"):
+        for a in range(n - 1):
+            bs = np.arange(a + 1, n)
+            bs = bs[seq[bs] != seq[a]]
+            if not len(bs):
+                continue
+            A, B = box[a][None], box[bs]
+            shorter = np.maximum(np.minimum(A[..., 1] - A[..., 0], B[..., 1] - B[..., 0]),
+                                 1e-9)
+            over = np.maximum(0.0, np.minimum(A[..., 1], B[..., 1])
+                              - np.maximum(A[..., 0], B[..., 0])) / shorter
+            gap_m = np.maximum(0.0, np.maximum(B[..., 2] - A[..., 3], A[..., 2] - B[..., 3]))
+            gap_px = gap_m * 0.5 * (scale[a][None] + scale[bs])
+            overlaps = over >= need  # False where either curve misses the plane (nan)
+            far = overlaps & (gap_px > 2.0 * tol)
+            bi, ki = np.nonzero(far)
+            cost[a, bs[bi], ki] = cost[bs[bi], a, ki] = gap_px[bi, ki]
+            for j, k in zip(*np.nonzero(overlaps & ~far)):
+                b = int(bs[j])
+                c = _pair_cost(cast_sz[a][k], trees[b, k], cast_sz[b][k], trees[a, k], cfg,
+                               overlap_checked=True)
+                evaluated += 1
+                if np.isfinite(c):
+                    cost[a, b, k] = cost[b, a, k] = c * 0.5 * (scale[a][k] + scale[b][k])
+    return cost, evaluated
+
+
+def _pair_cost(sz_a, tree_b, sz_b, tree_a, cfg: AssociationConfig,
+               overlap_checked: bool = False) -> float:
     """Median distance (m) between two cast curves over the part where both exist."""
-    if sz_a is None or sz_b is None or _overlap(sz_a, sz_b) < max(cfg.min_overlap, 1e-12):
+    if sz_a is None or sz_b is None or (not overlap_checked and _overlap(sz_a, sz_b)
+                                        < max(cfg.min_overlap, 1e-12)):
         return np.inf
     lo, hi = max(sz_a[:, 0].min(), sz_b[:, 0].min()), min(sz_a[:, 0].max(), sz_b[:, 0].max())
     ina = sz_a[(sz_a[:, 0] >= lo) & (sz_a[:, 0] <= hi)]
