@@ -1,11 +1,17 @@
-"""Shared test helpers: a flight log with every topic, written by our writer."""
+"""Shared test helpers: a flight log with every topic, written by our writer; drone-3wire
+simulated and processed once for the slow end-to-end tests."""
 
 from __future__ import annotations
 
+import io
+import json
 import os
 import subprocess
 import sys
+from contextlib import redirect_stderr, redirect_stdout
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -115,3 +121,92 @@ def tmpfs(tmp_path: Path):
     yield make
     for mnt in mounts:
         subprocess.run(["umount", str(mnt)], check=False)
+
+
+# ------------------------------------------------------- drone-3wire, simulated and processed once
+# The slow end-to-end tests that check the same run share it (the demo, the outputs, the
+# contract, the accuracy, the import round trip): each simulated and processed the scene
+# anew before, 3-7 min apiece on 2 busy cores. Tests read these folders; a test that
+# writes must do so into its own tmp_path (copy first).
+DRONE3_SCENE = "drone-3wire"
+SHARED_RUN_TIMEOUT_S = 1800  # whichever test comes first also waits for the shared run
+
+
+def small_drone3(max_megapixels: float = 1.1, photos: int = 7):
+    """drone-3wire with its photos scaled down to ``max_megapixels`` (same field of view,
+    the wires as many pixels wide: sim.scene.cap_megapixels) and the pass cut to ``photos``
+    photos at the same spacing: the same detection problem for a few times less work, for
+    the tests that check a command's own behaviour rather than the full scene's accuracy."""
+    from dataclasses import replace
+
+    from sim.scene import cap_megapixels, load_scene
+
+    scene = cap_megapixels(load_scene(DRONE3_SCENE), max_megapixels, keep_wire_px=True)
+    sv = scene.survey
+    return replace(scene, name=f"{DRONE3_SCENE}-small", survey=replace(
+        sv, along_end_m=sv.along_start_m + (photos - 1) * sv.photo_spacing_m + 1.0))
+
+
+def write_scene(scene, path: Path) -> Path:
+    """``scene`` as a scene file (JSON) any `--scene` option reads."""
+    from sim.scene import scene_to_dict
+
+    path.write_text(json.dumps(scene_to_dict(scene)))
+    return path
+
+
+@pytest.fixture(scope="session")
+def drone3_sim(tmp_path_factory) -> Path:
+    """drone-3wire simulated once by `wirescan sim world` (a child process, the real entry
+    point): ``flight.mcap`` and ``truth.json`` in the returned folder."""
+    out = tmp_path_factory.mktemp("drone3-sim")
+    result = run_cli("sim", "world", "--scene", DRONE3_SCENE, "--out", str(out), timeout=600)
+    assert result.returncode == 0, result.stderr
+    assert "flight log:" in result.stdout
+    return out
+
+
+@dataclass(frozen=True)
+class ProcessedRun:
+    log: Path  # the simulated flight.mcap
+    truth: dict  # its truth.json
+    out: Path  # `wirescan process -o` folder
+    rc: int
+    stdout: str
+    stderr: str
+    rec: Any  # the process.reconstruct.Reconstruction the command wrote out
+
+    @property
+    def data(self) -> dict:
+        return json.loads((self.out / "reconstruction.json").read_text())
+
+
+@pytest.fixture(scope="session")
+def drone3_processed(drone3_sim: Path, tmp_path_factory) -> ProcessedRun:
+    """`wirescan process FLIGHT -o OUT --clearance-min 8 --mcap OUT/result.mcap` on
+    drone3_sim, once: every output (reconstruction.json, GeoJSON, LAS, KML, colmap/, the
+    report, the result MCAP, clearance with the dense surface). Run in this process through
+    the CLI's own ``main`` (argument parsing, the command's code, its exit code and
+    printout) so that the Reconstruction it computed can be kept for the tests of the
+    solvers: ``process_cmd.reconstruct`` is wrapped to remember its result, unchanged."""
+    from process import process_cmd
+    from capture.cli import main
+
+    log = drone3_sim / "flight.mcap"
+    out = tmp_path_factory.mktemp("drone3-process") / "out"
+    real, kept = process_cmd.reconstruct, []
+
+    def keep(*args, **kwargs):
+        rec = real(*args, **kwargs)
+        kept.append(rec)
+        return rec
+
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with pytest.MonkeyPatch.context() as mp, redirect_stdout(stdout), redirect_stderr(stderr):
+        mp.setattr(process_cmd, "reconstruct", keep)
+        rc = main(["process", str(log), "-o", str(out), "--clearance-min", "8",
+                   "--mcap", str(out / "result.mcap")])
+    run = ProcessedRun(log, json.loads((drone3_sim / "truth.json").read_text()), out, rc,
+                       stdout.getvalue(), stderr.getvalue(), kept[0] if kept else None)
+    assert rc == 0 and len(kept) == 1, run.stderr[-3000:]
+    return run
