@@ -8,27 +8,25 @@ import json
 import numpy as np
 import pytest
 from browser import chromium_missing, open_in_chromium
-from conftest import run_cli
-
-from sim.scene import load_scene
-from sim.world_flight import simulate_world_flight
+from conftest import SHARED_RUN_TIMEOUT_S, ProcessedRun
 
 
 @pytest.mark.slow
-def test_process_drone_3wire_writes_every_output(tmp_path) -> None:
+@pytest.mark.timeout(SHARED_RUN_TIMEOUT_S)
+def test_process_drone_3wire_writes_every_output(drone3_processed: ProcessedRun) -> None:
+    """The shared run (conftest.drone3_processed: `wirescan process` with --clearance-min 8
+    and --mcap on the simulated drone-3wire)."""
     import laspy
     import pycolmap
     from mcap.reader import make_reader
     from mcap_protobuf.decoder import DecoderFactory
 
-    log, truth_path = simulate_world_flight(load_scene("drone-3wire"), tmp_path,
-                                            progress=lambda t: None)
-    out = tmp_path / "out"
-    res = run_cli("process", str(log), "-o", str(out), "--clearance-min", "8",
-                  "--mcap", str(out / "result.mcap"), timeout=900)
-    assert res.returncode == 0, res.stderr[-2000:]
+    run = drone3_processed
+    out, truth = run.out, run.truth
     data = json.loads((out / "reconstruction.json").read_text())
-    truth = json.loads(truth_path.read_text())
+    # what the command prints: one line per wire on stderr, the result's path on stdout
+    assert f"{len(data['wires'])} wire(s) -> {out / 'reconstruction.json'}" in run.stdout
+    assert sum(line.startswith("wire ") for line in run.stderr.splitlines()) >= 3
     assert len(data["wires"]) >= 3 and data["doubtful_wires"] == []
     for w in data["wires"]:
         assert w["plausibility"]["ok"] and w["catenary"]["sag_sigma_m"] is not None

@@ -2,40 +2,38 @@
 
 from __future__ import annotations
 
+import copy
 import json
+import shutil
 from pathlib import Path
 
 import laspy
 import numpy as np
 import pytest
-from conftest import run_cli, write_full_log
+from conftest import SHARED_RUN_TIMEOUT_S, ProcessedRun, run_cli, write_full_log
 
 from process.georef import find_geoid
-from process.outputs import reconstruction_json, write_outputs
+from process.outputs import reconstruction_json
 from process.paper_solver import PaperConfig, solve_paper
 from process.problem import eps_w, initial_state
 from process.reconstruct import reconstruct
-from process.report import write_report
 from sim.scene import load_scene
 from sim.score import score
 from sim.world_flight import simulate_world_flight
 
 
 @pytest.fixture(scope="module")
-def drone(tmp_path_factory):
-    """drone-3wire (RTK priors) simulated and processed once for the tests below."""
-    out = tmp_path_factory.mktemp("drone")
-    log, truth = simulate_world_flight(load_scene("drone-3wire"), out, progress=lambda t: None)
-    rec = reconstruct(log, out / "work", progress=lambda t: None)
-    data = reconstruction_json(rec)
-    write_outputs(out / "result", rec)
-    report = write_report(out / "result", rec, data)
-    return rec, data, json.loads(truth.read_text()), out / "result", report
+def drone(drone3_processed: ProcessedRun):
+    """drone-3wire (RTK priors) simulated and processed once (conftest.drone3_processed:
+    `wirescan process` with every output), shared with the other end-to-end tests."""
+    run = drone3_processed
+    return run.rec, run.data, run.truth, run.out, run.out / "report.html"
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(SHARED_RUN_TIMEOUT_S)
 def test_drone_every_wire_found_with_its_sag(drone) -> None:
-    rec, data, truth, _, _ = drone
+    _rec, data, truth, _, _ = drone
     s = score(data, truth)
     assert s.found == len(truth["wires"]) == 3
     # the two fence rails under the line, and two curves of 2 photos that agree on a plane
@@ -52,8 +50,9 @@ def test_drone_every_wire_found_with_its_sag(drone) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(SHARED_RUN_TIMEOUT_S)
 def test_drone_outputs_follow_the_contract(drone) -> None:
-    rec, data, truth, result, report = drone
+    _, _, truth, result, report = drone
     on_disk = json.loads((result / "reconstruction.json").read_text())
     assert on_disk["format"] == "wirescan-reconstruction" and on_disk["version"] == "1"
     assert on_disk["frame"] == "enu" and on_disk["origin"]["lat_deg"] == pytest.approx(43.7201)
@@ -96,6 +95,7 @@ def test_drone_outputs_follow_the_contract(drone) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(SHARED_RUN_TIMEOUT_S)
 def test_paper_solver_lowers_eps_w(drone) -> None:
     rec = drone[0]
     problem = rec.problem
@@ -131,6 +131,7 @@ def test_no_wire_in_any_photo(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(SHARED_RUN_TIMEOUT_S)
 def test_sfm_failure_falls_back_to_the_priors(drone, tmp_path: Path) -> None:
     """The mapper cannot start (an impossible initial triangulation angle): the run says
     so, triangulates the matched features from the priors (RTK here: they show the ground,
@@ -138,8 +139,14 @@ def test_sfm_failure_falls_back_to_the_priors(drone, tmp_path: Path) -> None:
     from process.reconstruct import ProcessConfig
     from process.sfm import SfmConfig
 
+    # the shared run's segmentation and SIFT features and matches (copied: run_sfm keeps
+    # them for the same photos and options); the mapping, with its new option, runs anew
+    shutil.copytree(drone[3] / "work" / "sfm", tmp_path / "work" / "sfm")
+    said: list[str] = []
     cfg = ProcessConfig(sfm=SfmConfig(init_min_tri_angles_deg=(89.0,)))
-    rec = reconstruct(drone[0].log_path, tmp_path / "work", cfg, progress=lambda t: None)
+    rec = reconstruct(drone[0].log_path, tmp_path / "work", cfg, progress=said.append,
+                      segmented=copy.deepcopy(drone[0].segs))
+    assert any("matches" in t and "kept from the last run" in t for t in said)
     fell_back = [w for w in rec.warnings if "Structure from Motion failed" in w]
     assert fell_back and "matched points were triangulated" in fell_back[0]
     assert rec.sfm_points is not None and len(rec.sfm_points) > 1000

@@ -8,19 +8,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_cli
+from conftest import SHARED_RUN_TIMEOUT_S, ProcessedRun, run_cli
 
 from capture.flightlog import FlightLog
 from capture.rotations import quat_to_matrix, rotation_angle_deg
 
 
 @pytest.fixture(scope="module")
-def drone3(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("drone3")
-    result = run_cli("sim", "world", "--scene", "drone-3wire", "--out", str(out), timeout=300)
-    assert result.returncode == 0, result.stderr
-    assert "flight log:" in result.stdout
-    return out
+def drone3(drone3_sim: Path) -> Path:
+    """`wirescan sim world --scene drone-3wire` (conftest.drone3_sim: the session's one
+    simulation, shared with the processing tests)."""
+    return drone3_sim
 
 
 def test_inspect_reads_it_without_warnings(drone3: Path) -> None:
@@ -67,15 +65,26 @@ def test_truth_wires(drone3: Path) -> None:
 
 
 @pytest.mark.slow
-def test_pycolmap_registers_every_photo(drone3: Path, tmp_path: Path) -> None:
+@pytest.mark.timeout(SHARED_RUN_TIMEOUT_S)
+def test_pycolmap_registers_every_photo(drone3: Path, drone3_processed: ProcessedRun,
+                                        tmp_path: Path) -> None:
     """pycolmap (through process.sfm) registers every photo of drone-3wire, and the model,
-    aligned to the priors' positions and gravity, puts each camera where truth has it."""
+    aligned to the priors' positions and gravity, puts each camera where truth has it.
+    The SIFT features and matches are the shared `wirescan process` run's (copied: run_sfm
+    keeps them for the same photos and options); the mapping and alignment run here."""
+    import shutil
+
     from process.sfm import run_sfm
 
+    shutil.copytree(drone3_processed.out / "work" / "sfm", tmp_path / "sfm")
     log = FlightLog.open(drone3 / "flight.mcap")
     truth = json.loads((drone3 / "truth.json").read_text())
     photos = [(p.seq, p.data) for p in log.iter_photos()]
-    result = run_sfm(photos, log.calibration, {c.seq: c for c in log.captures}, tmp_path)
+    said: list[str] = []
+    result = run_sfm(photos, log.calibration, {c.seq: c for c in log.captures},
+                     tmp_path / "sfm", progress=said.append)
+    assert any("features" in t and "kept from the last run" in t for t in said), said
+    assert any("matches" in t and "kept from the last run" in t for t in said), said
     assert result.registered == [p["seq"] for p in truth["photos"]]
     assert result.unregistered == [] and result.warnings == []
     assert result.mean_reprojection_px < 1.0
