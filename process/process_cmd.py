@@ -69,6 +69,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also write the result as a foxglove.SceneUpdate MCAP")
     p.add_argument("--no-dense-surface", action="store_true",
                    help="clearance to the SfM points only (no stereo under the wires)")
+    p.add_argument("--spans", default=None, metavar="auto|N",
+                   help="a corridor as span jobs on a Dask cluster, merged into one "
+                   "reconstruction.json: N jobs cut along the flight path, or 'auto' "
+                   "(each job's own photos at least the overlap it adds)")
+    p.add_argument("--workers", type=int, default=2, metavar="K",
+                   help="--spans: local Dask worker processes (default %(default)s)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="--spans: a Dask scheduler (tcp://host:8786) instead of a local "
+                   "cluster; its workers must see the log and OUT at the same paths")
     p.set_defaults(func=run)
 
 
@@ -87,6 +96,10 @@ def run(args: argparse.Namespace) -> int:
                          report_assets=args.report_assets, mcap=args.mcap,
                          dense_surface=not args.no_dense_surface)
     check_output_options(opts)  # a wrong --crs or a missing geoid: before the long run
+    if args.spans is not None:  # a corridor as span jobs (process/spans.py)
+        from .spans import run_cli
+
+        return run_cli(args, out, cfg, opts)
     # per photo / per pair with the time left: a bar on a terminal, lines in a log file
     progress = TerminalProgress(sys.stderr).watch()
     record = RunRecord(str(args.log))

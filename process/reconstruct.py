@@ -8,7 +8,7 @@ register, a curve seen once) becomes a warning in the result.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
@@ -95,9 +95,11 @@ class Reconstruction:
 
 def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = ProcessConfig(),
                 progress: Callable[[str], None] = print,
-                record: RunRecord | None = None) -> Reconstruction:
+                record: RunRecord | None = None,
+                photos: Collection[int] | None = None) -> Reconstruction:
     """``record`` (optional) is filled as the run goes: a run that ends in an error
-    still has what it did for its report."""
+    still has what it did for its report. ``photos``: only the photos of these seqs (one
+    span job of a corridor, process/spans.py); all by default."""
     if cfg.solver not in SOLVERS:
         raise ProcessError(f"unknown solver {cfg.solver!r}; use one of {', '.join(SOLVERS)}")
     t_start = time.monotonic()
@@ -116,7 +118,8 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
         raise ProcessError(f"{log_path}: no camera calibration in the log")
     cal = log.calibration
     camera = CameraModel.from_calibration(cal)
-    n_total = len(log.photos)
+    n_total = len(log.photos) if photos is None else len(
+        {p.seq for p in log.photos} & set(photos))
     rr.camera, rr.photos_total = camera, n_total
     if n_total == 0:
         raise ProcessError(f"{log_path}: the log holds no photos")
@@ -132,7 +135,9 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     priors: dict[int, Pose] = {}
     records = {}
     seg_progress = Tracker(progress, "segmentation", n_total, "photos")
-    for i, photo in enumerate(log.iter_photos()):
+    for photo in log.iter_photos():
+        if photos is not None and photo.seq not in photos:
+            continue
         try:
             image = photo.decode()
         except UndecodableImageError as exc:

@@ -1,0 +1,317 @@
+"""`wirescan process --spans`: a corridor as span jobs on a Dask cluster, merged.
+
+The photos are cut into span jobs along the flight path, each with some photos of its
+neighbours (process/span_split.py). Each span job is the whole chain (segmentation,
+SfM of its photos, the association, the solver, the outputs in ``OUT/spans/span-K/``)
+on one Dask worker: a local cluster of ``--workers`` processes by default, or the
+cluster at ``--scheduler`` (its workers must read the log and write ``OUT`` at the
+same paths: a shared file system). The jobs' results merge into one
+``reconstruction.json``: the log's one enu origin (every job georeferences on the
+same priors), each job's wires on its side of the cuts, a wire crossing a cut joined
+from its two parts and fitted again, ids unique across jobs, each camera from the job
+that holds it as its own (not an overlap photo), and ``spans`` listing each job.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+from capture.errors import WirescanError
+from capture.flightlog import FlightLog
+
+from .outputs import OutputOptions
+from .progress import Tracker
+from .reconstruct import ProcessConfig, ProcessError
+from .span_split import Cuts, join_wires, plan_cuts
+
+TOPIC = "wirescan-progress"  # the workers' progress lines, forwarded to the client
+# photos of each neighbour a span job also gets: corridor surveys are flown at 60-80 %
+# forward overlap, so a point of the line is in 3-5 consecutive photos; 4 each side
+# give the line near a cut as many photos in both jobs as in one (the chain needs a
+# wire in 3)
+OVERLAP_PHOTOS = 4
+
+
+class SpanError(WirescanError):
+    """The span options or the cluster are wrong (one sentence says why)."""
+
+
+def parse_spans(text: str) -> int | None:
+    """``auto`` -> None, else a job count >= 1."""
+    if text == "auto":
+        return None
+    try:
+        n = int(text)
+    except ValueError:
+        raise SpanError(f"--spans {text!r}: give 'auto' or a number of span jobs") from None
+    if n < 1:
+        raise SpanError(f"--spans {n}: at least 1 span job")
+    return n
+
+
+def auto_jobs(photos: int, overlap: int) -> int:
+    """As many jobs as keep each job's own photos at least the overlap it adds on both
+    sides: at most twice the photos in all, where SfM grows linearly with the photos
+    and the association faster (bench/speed.py: 30 -> 60 photos, x3.3)."""
+    return max(1, photos // (2 * overlap))
+
+
+# ---- on the workers -----------------------------------------------------------------
+
+
+def _worker_progress(prefix: str):
+    try:
+        from distributed import get_worker
+
+        worker = get_worker()
+    except (ImportError, ValueError):
+        return lambda text: None
+    return lambda text: worker.log_event(TOPIC, f"{prefix}{text}")
+
+
+def run_span_job(index: int, log_path: str, seqs: list[int], out_dir: str,
+                 cfg: ProcessConfig, opts: OutputOptions) -> dict:
+    """One span: the whole chain on its photos, its outputs in ``out_dir``; returns its
+    reconstruction.json (or the error), with its seconds."""
+    from .outputs import assess, reconstruction_json, write_outputs
+    from .reconstruct import reconstruct
+    from .report import write_failure_report, write_report
+    from .run_record import RunRecord
+
+    t0 = time.monotonic()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    progress = _worker_progress(f"span {index}: ")
+    record = RunRecord(log_path)
+    try:
+        rec = reconstruct(log_path, out / "work", cfg, progress, record=record, photos=seqs)
+        a = assess(rec, opts)
+        data = reconstruction_json(rec, opts, a)
+        write_outputs(out, rec, opts, a)
+        write_report(out, rec, data, a, record, opts)
+        return {"index": index, "data": data, "seconds": time.monotonic() - t0}
+    except WirescanError as exc:
+        write_failure_report(out, record, exc, cfg, opts.report_assets)
+        return {"index": index, "error": str(exc), "seconds": time.monotonic() - t0}
+
+
+# ---- on the client ------------------------------------------------------------------
+
+
+def open_client(workers: int, scheduler: str | None):
+    """A Dask client: on the cluster at ``scheduler``, or on a local cluster of
+    ``workers`` processes of one thread each (pycolmap runs its own threads)."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise SpanError("--spans needs dask.distributed: pip install 'wirescan[process]'"
+                        ) from None
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="20s"), None
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise SpanError(f"--scheduler {scheduler}: no Dask scheduler answered ({exc})"
+                            ) from None
+    if workers < 1:
+        raise SpanError(f"--workers {workers}: at least 1")
+    # no memory limit: a worker past Dask's default share (RAM / workers) would be
+    # restarted in the middle of SfM, and the job with it
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           dashboard_address=None, memory_limit=0,
+                           silence_logs=logging.ERROR)
+    return Client(cluster), cluster
+
+
+def process_spans(log_path: str, out: Path, cfg: ProcessConfig, opts: OutputOptions,
+                  jobs: int | None, workers: int = 2, scheduler: str | None = None,
+                  overlap: int = OVERLAP_PHOTOS, progress=print) -> dict:
+    """The corridor in span jobs (``jobs`` None: :func:`auto_jobs`); returns the merged
+    reconstruction.json (also written to ``out``), its ``spans`` listing each job."""
+    t0 = time.monotonic()
+    log = FlightLog.open(log_path)
+    positions = {}
+    for ref in log.photos:
+        rec = log.capture_for(ref.seq, ref.stamp_ns)
+        if rec is not None:
+            positions[ref.seq] = np.asarray(rec.position_enu_m, float)
+    if len(positions) < 2 or len(positions) < len(log.photos) // 2:
+        raise ProcessError(f"{log_path}: span jobs are cut along the photos' pose priors; "
+                           f"{len(positions)} of {len(log.photos)} photos have one")
+    if jobs is None:
+        jobs = auto_jobs(len(positions), overlap)
+    try:
+        cuts = plan_cuts(positions, jobs, overlap)
+    except ValueError as exc:
+        raise ProcessError(f"{log_path}: {exc}; no corridor to cut into spans") from None
+    # a photo without a prior goes to the job of its neighbour in time
+    for ref in log.photos:
+        if ref.seq not in positions:
+            near = min(positions, key=lambda q: abs(q - ref.seq))
+            for p in cuts.photos:
+                if near in p:
+                    p.append(ref.seq)
+    progress(f"spans: {len(cuts.bounds)} span job(s) of "
+             + ", ".join(str(len(p)) for p in cuts.photos) + f" photos along "
+             f"{cuts.track.length_m:.0f} m of path, cut at "
+             + (", ".join(f"{b[0]:.0f} m" for b in cuts.bounds[1:]) or "nowhere"))
+    client, cluster = open_client(workers, scheduler)
+    try:
+        client.subscribe_topic(TOPIC, lambda event: progress(str(event[1])))
+        n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+        tracker = Tracker(progress, "span jobs", len(cuts.bounds), "spans")
+        from distributed import as_completed
+
+        futures = [client.submit(run_span_job, k, str(log_path), sorted(p),
+                                 str(out / "spans" / f"span-{k}"), cfg, opts, pure=False)
+                   for k, p in enumerate(cuts.photos)]
+        results = []
+        for fut in as_completed(futures):
+            r = fut.result()
+            results.append(r)
+            tracker.advance(1, note=f"span {r['index']}: " + (
+                r["error"] if "error" in r else f"{len(r['data']['wires'])} wire(s)"))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+    results.sort(key=lambda r: r["index"])
+    data = merge(results, cuts, len(log.photos), overlap)
+    data["metrics"]["seconds"] = {"total": round(time.monotonic() - t0, 2),
+                                  "span_jobs": [round(r["seconds"], 2) for r in results]}
+    data["metrics"]["workers"] = n_workers
+    (out / "reconstruction.json").write_text(json.dumps(data, indent=1))
+    write_index(out, data)
+    return data
+
+
+def merge(results: list[dict], cuts: Cuts, photos_total: int, overlap: int) -> dict:
+    """The span jobs' reconstruction.json merged into one (see the module's text)."""
+    good = [r for r in results if "data" in r]
+    if not good:
+        raise ProcessError("no span job produced a reconstruction: " + "; ".join(
+            f"span {r['index']}: {r['error']}" for r in results))
+    first = good[0]["data"]
+    warnings, spans, cameras = [], [], {}
+    per_job: list[list[dict]] = [[] for _ in results]
+    doubtful: list[dict] = []
+    for r in results:
+        k = r["index"]
+        lo, hi = cuts.bounds[k]
+        own = cuts.own[k]
+        entry = {"index": k, "along_start_m": _num(lo), "along_end_m": _num(hi),
+                 "photos": cuts.photos[k], "own_photos": own,
+                 "seconds": round(r["seconds"], 2), "report": f"spans/span-{k}/report.html"}
+        spans.append(entry)
+        if "error" in r:
+            entry["error"] = r["error"]
+            warnings.append(f"span {k} ({_num(lo)} to {_num(hi)} m along the path): "
+                            f"{r['error']}")
+            continue
+        d = r["data"]
+        if d["origin"] != first["origin"]:  # one log, one origin: a mix-up otherwise
+            raise ProcessError(f"span {k}: its origin differs from span "
+                               f"{good[0]['index']}'s")
+        per_job[k] = d["wires"]
+        for w in d.get("doubtful_wires", []):  # kept apart, not joined: by its middle
+            mid = np.mean(np.asarray(w["points_enu_m"])[:, :2], axis=0)
+            if lo <= float(cuts.track.locate(mid[None])[0]) < hi:
+                doubtful.append(dict(w, spans=[k]))
+        for cam in d["cameras"]:
+            if cam["seq"] in own or cam["seq"] not in cameras:
+                cameras[cam["seq"]] = cam
+        warnings += [f"span {k}: {text}" for text in d["warnings"]]
+        entry["metrics"] = d["metrics"]
+    wires = join_wires(per_job, cuts)
+    for i, w in enumerate(wires + doubtful):
+        w["id"] = i
+    for entry in spans:
+        entry["wires"] = [w["id"] for w in wires if entry["index"] in w["spans"]]
+        entry["doubtful_wires"] = [w["id"] for w in doubtful if entry["index"] in w["spans"]]
+    used = sorted({s for w in wires for s in w["support_images"]})
+    metric_keys = ("eps_P_initial_px", "eps_P_final_px", "eps_W_initial", "eps_W_final")
+    metrics = {m: max(g["data"]["metrics"][m] for g in good) for m in metric_keys}
+    metrics.update({"lambda": first["metrics"].get("lambda"),
+                    "optimizer": first["metrics"].get("optimizer"),
+                    "evaluations": sum(g["data"]["metrics"]["evaluations"] for g in good),
+                    "eps_over_spans": "the largest of the span jobs' (each in "
+                                      "spans[].metrics)"})
+    return {"format": "wirescan-reconstruction", "version": "1",
+            "source": dict(first["source"], images_used=len(used), images_total=photos_total),
+            "origin": first["origin"], "frame": "enu",
+            "wires": wires, "doubtful_wires": doubtful,
+            "cameras": [cameras[s] for s in sorted(cameras)],
+            "metrics": metrics, "warnings": warnings,
+            "georeferencing": first.get("georeferencing"),
+            "clearance": first.get("clearance"),
+            "split": {"method": "the photos cut into contiguous groups along the flight "
+                                "path (its along-track coordinate), each job with "
+                                f"{overlap} photos of each neighbour",
+                      "path_length_m": round(cuts.track.length_m, 2),
+                      "cuts_along_m": [round(b[0], 2) for b in cuts.bounds[1:]]},
+            "spans": spans}
+
+
+def _num(v: float) -> float | None:
+    return round(float(v), 2) if np.isfinite(v) else None
+
+
+def write_index(out: Path, data: dict) -> Path:
+    """report.html: the spans, their wires and a link to each span job's own report."""
+    rows = []
+    for s in data["spans"]:
+        a = "start" if s["along_start_m"] is None else f"{s['along_start_m']:.0f} m"
+        b = "end" if s["along_end_m"] is None else f"{s['along_end_m']:.0f} m"
+        what = html.escape(s.get("error", f"{len(s['wires'])} wire(s), "
+                                          f"{len(s['doubtful_wires'])} doubtful"))
+        rows.append(f"<tr><td>{s['index']}</td><td>{a} to {b}</td><td>{len(s['photos'])}"
+                    f"</td><td>{what}</td><td>{s['seconds']:.0f} s</td><td><a href=\""
+                    f"{html.escape(s['report'])}\">report</a></td></tr>")
+    sup = ", ".join(f"{c:.0f} m" for c in data["split"]["cuts_along_m"]) or "none"
+    warn = "".join(f"<li>{html.escape(w)}</li>" for w in data["warnings"])
+    page = ("<!doctype html><html><head><meta charset=\"utf-8\"><title>wirescan: "
+            f"{html.escape(data['source']['log'])} in spans</title></head><body>"
+            f"<h1>{html.escape(data['source']['log'])}: {len(data['wires'])} wire(s) in "
+            f"{len(data['spans'])} span job(s)</h1><p>Cut along the flight path at: {sup}; "
+            f"{data['metrics']['seconds']['total']:.0f} s on {data['metrics']['workers']}"
+            " worker(s).</p><table border=\"1\"><tr><th>span</th><th>along the path</th>"
+            "<th>photos</th><th>result</th><th>seconds</th><th></th></tr>" + "".join(rows)
+            + f"</table><h2>Warnings</h2><ul>{warn}</ul></body></html>")
+    path = out / "report.html"
+    path.write_text(page)
+    return path
+
+
+def run_cli(args, out: Path, cfg: ProcessConfig, opts: OutputOptions) -> int:
+    """``wirescan process ... --spans``: the span jobs, their merged result, one line per
+    wire on stderr as the one-job run prints."""
+    import sys
+
+    from .importer.import_cmd import flight_log_for
+    from .progress import TerminalProgress
+
+    jobs = parse_spans(args.spans)
+    if args.workers < 1:
+        raise SpanError(f"--workers {args.workers}: at least 1")
+    progress = TerminalProgress(sys.stderr).watch()
+    try:
+        log = flight_log_for(args, out, progress)
+        data = process_spans(log, out, cfg, opts, jobs, args.workers, args.scheduler,
+                             progress=progress)
+    finally:
+        progress.close()
+    for w in data["wires"]:
+        c = w["catenary"]
+        sag = f"sag {c['sag_m']:.2f} m" if c else "no catenary"
+        print(f"wire {w['id']} (span job {', '.join(map(str, w['spans']))}): "
+              f"{len(w['support_images'])} photos, {sag}", file=sys.stderr)
+    for text in data["warnings"]:
+        print(f"warning: {text}", file=sys.stderr)
+    print(f"{len(data['wires'])} wire(s) from {len(data['spans'])} span job(s) -> "
+          f"{out / 'reconstruction.json'}; report: {out / 'report.html'}")
+    return 0

@@ -1,0 +1,141 @@
+"""`wirescan process --spans`: a corridor cut into span jobs along the path, the jobs
+on a Dask cluster, their wires joined again; the merged result against one job."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from process.catenary import Catenary
+from process.span_split import AlongTrack, fit_catenary, join_wires, plan_cuts
+from process.spans import SpanError, auto_jobs, parse_spans
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _corridor_positions(n: int = 30, spacing_m: float = 12.0, bend_deg: float = 0.0
+                        ) -> dict[int, np.ndarray]:
+    """A path of n photos, straight, or turning by bend_deg half-way (an angle pylon)."""
+    pos, p, heading = {}, np.array([0.0, 0.0, 30.0]), 0.0
+    for i in range(n):
+        pos[i] = p.copy()
+        if i == n // 2:
+            heading += np.radians(bend_deg)
+        p = p + spacing_m * np.array([np.cos(heading), np.sin(heading), 0.0])
+    return pos
+
+
+def test_along_track_follows_a_bend() -> None:
+    pos = _corridor_positions(20, 10.0, bend_deg=40.0)
+    track = AlongTrack.from_positions(np.array([pos[i] for i in range(20)]))
+    s = track.locate(np.array([pos[i][:2] for i in range(20)]))
+    np.testing.assert_allclose(s, 10.0 * np.arange(20), atol=1e-9)
+    # a point 40 m to the side of photo 15 (after the bend) is 150 m along
+    t = pos[16][:2] - pos[15][:2]
+    side = pos[15][:2] + 40.0 * np.array([-t[1], t[0]]) / np.linalg.norm(t)
+    assert track.locate(side[None])[0] == pytest.approx(150.0, abs=1e-6)
+    # past the ends the first and last segments run on
+    assert track.locate(np.array([[-25.0, 0.0]]))[0] == pytest.approx(-25.0)
+
+
+def test_cuts_contiguous_with_overlap() -> None:
+    pos = _corridor_positions(30)
+    cuts = plan_cuts(pos, 3, 4)
+    assert cuts.own == [list(range(0, 10)), list(range(10, 20)), list(range(20, 30))]
+    assert cuts.photos == [list(range(0, 14)), list(range(6, 24)), list(range(16, 30))]
+    assert [round(b[0], 6) for b in cuts.bounds[1:]] == [114.0, 234.0]  # between photos
+    assert cuts.bounds[0][0] == -np.inf and cuts.bounds[-1][1] == np.inf
+    assert plan_cuts(pos, 99, 4).photos[0] == [0, 1, 2, 3, 4]  # at most one job per photo
+
+
+def test_spans_option_and_auto() -> None:
+    assert parse_spans("auto") is None and parse_spans("3") == 3
+    for bad in ("0", "three", "-1"):
+        with pytest.raises(SpanError):
+            parse_spans(bad)
+    assert auto_jobs(30, 4) == 3 and auto_jobs(60, 4) == 7 and auto_jobs(5, 4) == 1
+
+
+def _wire(cat: Catenary, offset_m: float, s_from: float, s_to: float,
+          noise_m: float = 0.0, seed: int = 0) -> np.ndarray:
+    """Points of a wire along x (the path runs along x at y = 0), y = offset."""
+    rng = np.random.default_rng(seed)
+    s = np.arange(s_from, s_to, 0.8)
+    p = np.column_stack([s, np.full_like(s, offset_m), cat.z(s)])
+    return p + rng.normal(0, noise_m, p.shape)
+
+
+def _json(points: np.ndarray, support: list[int]) -> dict:
+    return {"points_enu_m": points.tolist(), "support_images": support, "catenary": None,
+            "plane": None}
+
+
+def test_join_a_wire_cut_in_two_and_keep_the_others_apart() -> None:
+    """Two wires 3 m apart cross the cut at 174 m; job 0 saw them from 120 to 200 m,
+    job 1 from 150 to 230 m (and only job 0 the start, only job 1 the end). Joined:
+    one wire each, the whole of it, one catenary fitted to the whole that is the true
+    one (the points carry 2 cm of noise)."""
+    pos = _corridor_positions(30)
+    cuts = plan_cuts(pos, 2, 4)
+    assert cuts.bounds[1][0] == pytest.approx(174.0)
+    cats = [Catenary.with_sag(120.0, 20.0, 230.0, 20.0, 2.5)] * 2
+    job0 = [_json(_wire(cats[i], 40.0 + 3 * i, 120.0, 200.0, 0.02, i), [1, 2, 3])
+            for i in range(2)]
+    job1 = [_json(_wire(cats[i], 40.0 + 3 * i, 150.0, 230.0, 0.02, 10 + i), [20, 21])
+            for i in range(2)]
+    out = join_wires([job0, job1], cuts)
+    assert len(out) == 2
+    for i, w in enumerate(sorted(out, key=lambda w: w["points_enu_m"][0][1])):
+        assert w["spans"] == [0, 1] and w["support_images"] == [1, 2, 3, 20, 21]
+        p = np.asarray(w["points_enu_m"])
+        assert p[:, 0].min() < 121 and p[:, 0].max() > 229  # the whole wire
+        assert np.all(np.diff(p[:, 0]) > 0)  # ordered, no doubled stretch at the cut
+        assert np.abs(p[:, 1] - (40.0 + 3 * i)).max() < 0.1
+        c = w["catenary"]
+        assert c["sag_m"] == pytest.approx(2.5, abs=0.05)
+        assert c["rms_m"] == pytest.approx(0.02, abs=0.01)
+        assert c["vertex_enu_m"][0] == pytest.approx(175.0, abs=1.0)
+        assert w["plane"]["normal_enu"][2] == 0.0
+        assert abs(abs(w["plane"]["normal_enu"][1]) - 1.0) < 1e-4
+
+
+def test_wire_of_one_job_stays_and_the_neighbours_copy_goes() -> None:
+    """A wire wholly in job 1's half, also seen (a short stretch) in job 0's overlap:
+    one wire, job 1's, its points unchanged."""
+    cuts = plan_cuts(_corridor_positions(30), 2, 4)
+    cat = Catenary.with_sag(190.0, 18.0, 300.0, 18.0, 2.0)
+    full = _wire(cat, 40.0, 190.0, 300.0)
+    seen_by_0 = _wire(cat, 40.0, 190.0, 210.0)  # past the cut (174 m): job 1's side
+    out = join_wires([[_json(seen_by_0, [8])], [_json(full, [15, 16, 17])]], cuts)
+    assert len(out) == 1 and out[0]["spans"] == [1]
+    np.testing.assert_allclose(out[0]["points_enu_m"], full, atol=5e-4)  # mm rounding
+    assert out[0]["catenary"] is None  # not joined: the job's own fit kept
+
+
+def test_fit_catenary_recovers_a_sloped_span() -> None:
+    cat = Catenary.with_sag(0.0, 15.0, 100.0, 25.0, 3.0)
+    s = np.linspace(0, 100, 120)
+    d = np.array([np.cos(0.7), np.sin(0.7)])
+    p = np.column_stack([5 + s * d[0], -3 + s * d[1], cat.z(s)])
+    fit = fit_catenary(p)
+    assert fit["catenary"]["sag_m"] == pytest.approx(3.0, abs=1e-3)
+    assert fit["catenary"]["a_m"] == pytest.approx(cat.a_m, rel=1e-3)
+    n = np.asarray(fit["plane"]["normal_enu"][:2])
+    assert abs(n @ d) < 1e-6 and abs(p[:, :2] @ n - fit["plane"]["offset_m"]).max() < 1e-6
+
+
+def test_bad_options_one_line(tmp_path: Path) -> None:
+    log = tmp_path / "none.mcap"
+    log.write_bytes(b"")
+    for args in (["--spans", "x"], ["--spans", "2", "--workers", "0"]):
+        r = subprocess.run([sys.executable, "-m", "capture.cli", "process", str(log), "-o",
+                            str(tmp_path / "o"), *args], capture_output=True, text=True,
+                           cwd=ROOT, timeout=120)
+        assert r.returncode == 2, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
