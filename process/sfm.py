@@ -49,8 +49,11 @@ class SfmConfig:
     max_num_features: int = 8192
     # COLMAP's default -1 first doubles the photo: on drone-3wire's 11 photos (2400 px)
     # SIFT took 90.6 s that way and 15.6 s from the photo itself (0), 13.8 k against
-    # 14.0 k features per photo
-    first_octave: int = 0
+    # 14.0 k features per photo. None: double it only while the doubled photo still fits
+    # in max_image_size (what a photo of that size costs anyway): lund's 1024 px photos
+    # gave 2.0 k features each from the photo itself and 2-3 of 29 registered, 7.4 k
+    # doubled and 29/29 (every pair) -- small photos need the doubled octave
+    first_octave: int | None = None
     # "auto": pairs from the pose priors (exhaustive for a few photos or when a photo
     # has no prior), "spatial" (the priors always), "exhaustive", "sequential"
     matching: str = "auto"
@@ -63,6 +66,12 @@ class SfmConfig:
     pairs_per_call: int = 8  # matched per pycolmap call, so progress is per few pairs
     init_min_tri_angles_deg: tuple[float, ...] = (16.0, 4.0, 2.0)
     num_threads: int = 2
+    # threads of the incremental mapper (its RANSAC and bundle adjustment): None is
+    # num_threads; 1 with a seed makes the model the same run after run (see seed)
+    mapping_threads: int | None = None
+    # the seed of COLMAP's random sampling (RANSAC in matching and mapping, the mapper's
+    # choices); None: COLMAP's own (time-seeded, another model every run)
+    seed: int | None = 0
     gravity_weight: float = 1.0  # of gravity against positions, beyond their sigmas
 
 
@@ -128,7 +137,7 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
     db = workdir / "database.db"
     names = {image_name(seq): seq for seq, _ in photos}
     features_key = _key(sorted((image_name(s), hashlib.sha1(d).hexdigest()) for s, d in photos),
-                        cal, cfg.max_image_size, cfg.max_num_features, cfg.first_octave)
+                        cal, cfg.max_image_size, cfg.max_num_features, first_octave(cal, cfg))
     stats: dict[str, float] = {}
     t = time.monotonic()
     if _reusable(workdir / "features.key", features_key, db):
@@ -145,7 +154,7 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
     t = time.monotonic()
     pairs, how = choose_pairs([seq for seq, _ in photos], priors, cal, cfg)
     pair_names = [(image_name(a), image_name(b)) for a, b in pairs]
-    matches_key = _key(features_key, pair_names, cfg.num_threads)
+    matches_key = _key(features_key, pair_names, cfg.num_threads, cfg.seed)
     if _reusable(workdir / "matches.key", matches_key, db):
         progress(f"SfM matches of {len(pairs)} pairs: kept from the last run")
     else:
@@ -164,7 +173,12 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
     used_angle = cfg.init_min_tri_angles_deg[0]
     for angle in cfg.init_min_tri_angles_deg:
         options = pycolmap.IncrementalPipelineOptions()
-        options.num_threads = cfg.num_threads
+        options.num_threads = cfg.num_threads if cfg.mapping_threads is None \
+            else cfg.mapping_threads
+        if cfg.seed is not None:
+            pycolmap.set_random_seed(cfg.seed)
+            options.random_seed = options.mapper.random_seed = cfg.seed
+            options.triangulation.random_seed = cfg.seed
         options.ba_refine_focal_length = False
         options.ba_refine_principal_point = False
         options.ba_refine_extra_params = False
@@ -235,10 +249,10 @@ def extract(db: Path, images: Path, names: list[str], cal: Calibration, cfg: Sfm
     extraction.num_threads = cfg.num_threads
     extraction.max_image_size = cfg.max_image_size
     extraction.sift.max_num_features = cfg.max_num_features
-    extraction.sift.first_octave = cfg.first_octave
+    extraction.sift.first_octave = octave = first_octave(cal, cfg)
     size = min(cfg.max_image_size, max(cal.width, cal.height))
     tracker = Tracker(progress, "SfM features", len(names), "photos")
-    tracker.note = f"SIFT at {size} px"
+    tracker.note = f"SIFT at {size} px" + (" (doubled)" if octave < 0 else "")
     tracker.emit(force=True)
     batch = max(1, cfg.num_threads)
     with tracker.heartbeat():
@@ -253,16 +267,30 @@ def extract(db: Path, images: Path, names: list[str], cal: Calibration, cfg: Sfm
             tracker.advance(len(names[i:i + batch]))
 
 
+def first_octave(cal: Calibration, cfg: SfmConfig) -> int:
+    """SIFT's first octave: ``cfg.first_octave``, or -1 (the photo doubled) when twice the
+    photo's longer side is still within ``max_image_size``, else 0."""
+    if cfg.first_octave is not None:
+        return cfg.first_octave
+    return -1 if 2 * max(cal.width, cal.height) <= cfg.max_image_size else 0
+
+
 def choose_pairs(seqs: list[int], priors: dict[int, CaptureRecord], cal: Calibration,
                  cfg: SfmConfig) -> tuple[list[tuple[int, int]], str]:
     """The photo pairs worth matching, and how they were chosen.
 
     ``spatial``: each photo with its ``spatial_neighbours`` nearest photos by the priors'
-    camera centres whose optical axes differ by less than the camera's diagonal field of
-    view (else they cannot see the same ground), none farther than the flight's typical
-    distance to that many neighbours; the union of those lists. Every pair
-    (``exhaustive``) when that would not be fewer pairs anyway, or when some photo has
-    no usable prior; ``sequential``: each photo with the next ``sequential_overlap``."""
+    camera centres whose optical axes may differ by less than the camera's diagonal field
+    of view (else they cannot see the same ground), none farther than the flight's typical
+    distance to that many neighbours -- and, since the priors place the photos only to
+    their sigmas, every other photo that could truly be that near: one whose distance is
+    within 3 sigmas (of the pair's distance, along the line between them) of the k-th
+    neighbour's, and whose axis is within 3 sigmas of the attitudes of the field of view.
+    With RTK or metre-level GNSS and photos metres apart that changes nothing; with
+    phone GNSS (lund: 7.5-15 m sigmas, photos 2-15 m apart, no attitude) the
+    neighbourhoods widen towards every pair as they should. Every pair (``exhaustive``)
+    when that would not be fewer pairs anyway, or when some photo has no usable prior;
+    ``sequential``: each photo with the next ``sequential_overlap``."""
     seqs = sorted(seqs)
     every = [(a, b) for i, a in enumerate(seqs) for b in seqs[i + 1:]]
     if cfg.matching == "exhaustive":
@@ -277,22 +305,39 @@ def choose_pairs(seqs: list[int], priors: dict[int, CaptureRecord], cal: Calibra
     from scipy.spatial.transform import Rotation
 
     centres = np.array([priors[s].position_enu_m for s in placed], float)
+    # a prior without sigmas: the solver's own stand-in (build_problem.py)
+    var_m2 = np.array([priors[s].position_sigma_m or (5.0, 5.0, 10.0) for s in placed],
+                      float) ** 2
     axes = Rotation.from_quat([priors[s].q_enu_camera_xyzw for s in placed]).apply([0, 0, 1])
+    # an attitude with no sigma or none at all (import's 180 deg) says nothing of the view
+    att_rad = np.radians([180.0 if priors[s].extra.get("no_attitude")
+                          or priors[s].attitude_sigma_deg is None
+                          else priors[s].attitude_sigma_deg for s in placed])
     half_diag_px = 0.5 * np.hypot(cal.width, cal.height)
     fov_rad = 2.0 * np.arctan(half_diag_px / max(min(cal.fx, cal.fy), 1e-9))
-    dist = np.linalg.norm(centres[:, None] - centres[None], axis=2)
+    offsets = centres[:, None] - centres[None]
+    dist = np.linalg.norm(offsets, axis=2)
+    unit = offsets / np.maximum(dist, 1e-9)[..., None]
+    # sigma of each pair's distance: both priors' variances along the line between them
+    dist_sigma = np.sqrt(np.einsum("ijk,ijk->ij", unit * unit, var_m2[:, None] + var_m2[None]))
     np.fill_diagonal(dist, np.inf)
-    same_way = np.arccos(np.clip(axes @ axes.T, -1.0, 1.0)) < fov_rad
+    angle_sigma = np.hypot(att_rad[:, None], att_rad[None])
+    same_way = np.arccos(np.clip(axes @ axes.T, -1.0, 1.0)) < fov_rad + 3.0 * angle_sigma
     k = min(cfg.spatial_neighbours, len(placed) - 1)
+    kth_m = np.array([np.sort(np.where(same_way[i], dist[i], np.inf))[k - 1]
+                      for i in range(len(placed))])
     # no farther than a photo's k-th neighbour typically is (a quarter more for uneven
-    # spacing and GNSS noise): the ends of a pass take no pairs from twice as far
-    reach_m = 1.25 * float(np.median(np.sort(dist, axis=1)[:, k - 1]))
+    # spacing): the ends of a pass take no pairs from twice as far
+    finite = kth_m[np.isfinite(kth_m)]
+    reach_m = 1.25 * float(np.median(finite)) if len(finite) else np.inf
     pairs: set[tuple[int, int]] = set()
     for i in range(len(placed)):
-        near = [j for j in np.argsort(dist[i], kind="stable")
-                if same_way[i, j] and dist[i, j] <= reach_m]
-        for j in near[:k]:
+        limit_m = min(kth_m[i], reach_m)
+        near = same_way[i] & (dist[i] - 3.0 * dist_sigma[i] <= limit_m)
+        for j in np.flatnonzero(near):
             pairs.add((min(placed[i], placed[j]), max(placed[i], placed[j])))
+    if cfg.matching == "auto" and len(pairs) >= len(every):
+        return every, "exhaustive"
     return sorted(pairs), "spatial"
 
 
@@ -304,6 +349,10 @@ def match_pairs(db: Path, pairs: list[tuple[str, str]], cfg: SfmConfig,
 
     options = pycolmap.FeatureMatchingOptions()
     options.num_threads = cfg.num_threads
+    verification = pycolmap.TwoViewGeometryOptions()
+    if cfg.seed is not None:
+        pycolmap.set_random_seed(cfg.seed)
+        verification.ransac.random_seed = cfg.seed
     tracker = Tracker(progress, "SfM matching", len(pairs), "pairs")
     tracker.note = how
     tracker.emit(force=True)
@@ -316,7 +365,9 @@ def match_pairs(db: Path, pairs: list[tuple[str, str]], cfg: SfmConfig,
             pairing = pycolmap.ImportedPairingOptions()
             pairing.match_list_path = pairs_file
             pycolmap.match_image_pairs(str(db), matching_options=options,
-                                       pairing_options=pairing, device=pycolmap.Device.cpu)
+                                       pairing_options=pairing,
+                                       verification_options=verification,
+                                       device=pycolmap.Device.cpu)
             tracker.advance(len(chunk))
 
 

@@ -62,3 +62,38 @@ def test_every_pair_for_a_few_photos_or_a_missing_prior() -> None:
     pairs, how = choose_pairs(list(range(40)), priors, CAL, SfmConfig(matching="sequential",
                                                                       sequential_overlap=3))
     assert how == "sequential" and len(pairs) == 37 * 3 + 2 + 1
+
+
+def _walk(n: int, spacing_m: float, sigma_m: float, seed: int = 1) -> dict[int, CaptureRecord]:
+    """A walk with a phone: photos ``spacing_m`` apart on a straight path, GNSS noise of
+    ``sigma_m`` (stated as such) and no attitude (import's 180 deg, every axis alike)."""
+    rng = np.random.default_rng(seed)
+    out = {}
+    for i in range(n):
+        pos = (i * spacing_m + rng.normal(0, sigma_m), rng.normal(0, sigma_m), 0.0)
+        out[i] = CaptureRecord(i, i, pos, (0.0, 0.0, 0.0, 1.0), (sigma_m, sigma_m, 1.5 * sigma_m),
+                               180.0, extra={"no_attitude": True})
+    return out
+
+
+def test_neighbourhoods_widen_when_the_priors_cannot_order_the_photos() -> None:
+    # lund's case: 7.5 m sigmas on photos ~5 m apart; the 8 nearest by the priors are not
+    # the 8 nearest in truth, so every photo within 3 sigmas of the 8th is paired too
+    sharp, _ = choose_pairs(list(range(29)), _walk(29, 5.0, 0.05), CAL, SfmConfig())
+    vague_priors = _walk(29, 5.0, 7.5)
+    vague, how = choose_pairs(list(range(29)), vague_priors, CAL, SfmConfig())
+    assert how == "spatial" and len(sharp) < 0.5 * 406
+    assert len(vague) > 1.5 * len(sharp), (len(vague), len(sharp))
+    # the truth's 4 nearest on each side are all there although the priors shuffle them
+    truth_pairs = {(a, b) for a in range(29) for b in range(a + 1, min(29, a + 5))}
+    assert truth_pairs <= set(vague), sorted(truth_pairs - set(vague))[:5]
+
+
+def test_an_unknown_attitude_does_not_exclude_pairs() -> None:
+    priors = _walk(20, 12.0, 1.0)
+    r = priors[5]  # its (meaningless) axis turned round: still paired, the attitude is unknown
+    back = Rotation.from_euler("x", 180, degrees=True) * Rotation.from_quat(r.q_enu_camera_xyzw)
+    priors[5] = CaptureRecord(5, 5, r.position_enu_m, tuple(back.as_quat()), r.position_sigma_m,
+                              180.0, extra={"no_attitude": True})
+    pairs, how = choose_pairs(list(priors), priors, CAL, SfmConfig())
+    assert how == "spatial" and (4, 5) in pairs and (5, 6) in pairs
