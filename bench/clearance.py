@@ -24,73 +24,128 @@ import time
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from process.clearance import CELL_RADIUS_M, Surface, wire_clearance
 from process.reconstruct import ProcessError, reconstruct
 from sim.scene import cap_megapixels, load_scene
-from sim.truth_surface import true_clearance, true_surface
+from sim.truth_surface import photos_seeing, true_clearance, true_surface, true_tops
 from sim.world import build_world
 from sim.world_flight import simulate_world_flight
 
 
 def bench(scene, out: Path, threshold: float | None) -> dict:
+    import pickle
+
     t0 = time.monotonic()
-    log, truth_path = simulate_world_flight(scene, out, progress=lambda s: None)
-    try:
-        rec = reconstruct(log, out / "work", progress=lambda s: None)
-    except ProcessError as exc:
-        return [{"scene": scene.name, "error": str(exc)}]
-    truth = json.loads(truth_path.read_text())
+    cached = out / "reconstruction.pickle"  # the same scene again: only the clearance
+    if cached.is_file():
+        rec, truth = pickle.loads(cached.read_bytes())
+    else:
+        log, truth_path = simulate_world_flight(scene, out, progress=lambda s: None)
+        try:
+            rec = reconstruct(log, out / "work", progress=lambda s: None)
+        except ProcessError as exc:
+            return [{"scene": scene.name, "error": str(exc)}]
+        truth = json.loads(truth_path.read_text())
+        cached.write_bytes(pickle.dumps((rec, truth)))
     rows = [measure(rec, scene, truth, threshold, dense) for dense in (False, True)]
     for row in rows:
         row["seconds"] = round(time.monotonic() - t0, 1)
     return rows
 
 
+FULL_COVER = 0.75  # a metre whose 2 m cell the surface covers this much (clearance.py)
+
+
 def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = False) -> dict:
     """Our clearance (to the SfM points, or the dense surface) against the truth's, metre
-    by metre."""
+    by metre, where the true surface under the metre is seen from >= 2 photos.
+
+    The reconstruction sits in its own frame: GNSS priors carry metres of bias (random-22:
+    our cameras 1.8 m west, 4.5 m up of the true ones), which moves cameras, wires and
+    surface together and leaves clearance alone. Before comparing places, our wire
+    metres are brought onto the truth by the median shift of our camera centres onto the
+    true ones (nothing of the wires or the surface enters it)."""
     world = build_world(scene)
     thr = threshold if threshold is not None else scene.terrain.min_clearance_m + 2.0
     if dense:
         from process.dense_surface import dense_surface
 
+        t_dense = time.monotonic()
         ds = dense_surface(rec)
-        sfm = Surface("dense stereo", ds.points_enu)
-        dense_note = {"pairs_used": ds.pairs_used, "pairs_skipped": ds.pairs_skipped[:3]}
+        sfm = Surface("dense stereo", ds.points_enu, photos=ds.photos, sigma_m=ds.sigma_m)
+        dense_note = {"pairs_used": ds.pairs_used, "pairs_skipped": ds.pairs_skipped[:3],
+                      "dense_seconds": round(time.monotonic() - t_dense, 1)}
     else:
         dense_note = {}
-        sfm = Surface("SfM points", rec.sfm_points)
-    errs, seen, n_metres = [], 0, 0
-    true_viol = flagged_true = false_flags = 0
+        sfm = Surface("SfM points", rec.sfm_points, photos=np.full(len(rec.sfm_points), 2))
+    photos = {p["seq"]: p for p in truth["photos"]}
+    seqs = [s for s in rec.problem.seqs if s in photos]
+    ci = rec.problem.cam_index
+    # a translation: the cameras of one straight pass leave the roll about it undetermined
+    shift = np.median([np.asarray(photos[q]["position_enu_m"]) - rec.solution.state.c[ci[q]]
+                       for q in seqs], axis=0)
+    to_truth = lambda p: np.asarray(p, float) + shift
+    rows = []
     for w in rec.wires:
-        mid = w.points_enu.mean(axis=0)
+        mid = to_truth(w.points_enu.mean(axis=0))
         tw = min(truth["wires"], key=lambda t: float(np.min(np.linalg.norm(
             np.asarray(t["points_enu_m"]) - mid, axis=1))))
         tpts = np.asarray(tw["points_enu_m"], float)
         wc = wire_clearance(0, w, sfm, thr)
-        lo = wc.points_enu[:, :2].min(axis=0) - CELL_RADIUS_M - 1
-        hi = wc.points_enu[:, :2].max(axis=0) + CELL_RADIUS_M + 1
-        true = true_clearance(wc.points_enu, tpts, true_surface(world, lo, hi))
-        n_metres += len(true)
-        ok = np.isfinite(wc.vertical_m) & np.isfinite(true)
-        seen += int(np.isfinite(wc.vertical_m).sum())
-        errs.extend((wc.vertical_m[ok] - true[ok]).tolist())
-        flag = np.isfinite(wc.vertical_m) & (wc.vertical_m - np.nan_to_num(wc.sigma_m) < thr)
-        true_viol += int(np.sum(true < thr))
-        flagged_true += int(np.sum((true < thr) & flag))
-        false_flags += int(np.sum((true > thr + 1.0) & flag))
-    e = np.abs(np.asarray(errs))
-    return {"scene": scene.name, "surface": sfm.name, "wires": len(rec.wires), "true_wires": len(truth["wires"]),
-            "metres": n_metres, "seen_fraction": round(seen / max(n_metres, 1), 3),
-            "err_p50_m": round(float(np.percentile(e, 50)), 3) if len(e) else None,
-            "err_p95_m": round(float(np.percentile(e, 95)), 3) if len(e) else None,
-            "err_max_m": round(float(e.max()), 3) if len(e) else None,
-            "bias_m": round(float(np.median(errs)), 3) if len(e) else None,
-            "threshold_m": thr, "true_violation_metres": true_viol,
-            "flagged_of_them": flagged_true, "flags_1m_above": false_flags, **dense_note}
+        here = to_truth(wc.points_enu)
+        lo = here[:, :2].min(axis=0) - CELL_RADIUS_M - 1
+        hi = here[:, :2].max(axis=0) + CELL_RADIUS_M + 1
+        surface = true_surface(world, lo, hi)
+        true = true_clearance(here, tpts, surface)
+        ours_over_true = true_clearance(here, here, surface)  # our wire, the true surface
+        tops = true_tops(here, tpts, surface)
+        seen_by = photos_seeing(tops, truth["photos"], truth["camera"], surface)
+        wire_dz = here[:, 2] - tpts[cKDTree(tpts[:, :2]).query(here[:, :2])[1], 2]
+        rows.append((wc, true, ours_over_true, seen_by, wire_dz))
+    out = {"scene": scene.name, "surface": sfm.name, "wires": len(rec.wires),
+           "true_wires": len(truth["wires"]), "threshold_m": thr,
+           "frame_shift_m": np.round(shift, 2).tolist()}
+    if not rows:
+        return {**out, "metres": 0, **dense_note}
+    v = np.concatenate([r[0].vertical_m for r in rows])
+    sg = np.nan_to_num(np.concatenate([r[0].sigma_m for r in rows]))
+    true = np.concatenate([r[1] for r in rows])
+    oot = np.concatenate([r[2] for r in rows])
+    seen2 = np.concatenate([r[3] for r in rows]) >= 2
+    dz = np.concatenate([r[4] for r in rows])
+    ours_photos = np.concatenate([r[0].photos for r in rows])
+    cover = np.concatenate([r[0].cell_coverage for r in rows])
+    full = cover >= FULL_COVER
+    measured = np.isfinite(v) & np.isfinite(true)
+    m = measured & seen2
+
+    def pct(x: np.ndarray) -> dict:
+        e = np.abs(x)
+        if not len(e):
+            return {"p50": None, "p95": None, "max": None}
+        return {"p50": round(float(np.percentile(e, 50)), 3),
+                "p95": round(float(np.percentile(e, 95)), 3), "max": round(float(e.max()), 3)}
+
+    flag = np.isfinite(v) & (v - sg < thr)
+    return {**out, "metres": len(v), "seen_by_2_photos": int(seen2.sum()),
+            "measured": int(measured.sum()), "measured_of_seen": int(m.sum()),
+            "measured_fraction_of_seen": round(float(m.sum() / max(seen2.sum(), 1)), 3),
+            "ours_says_2_photos": int(np.sum(ours_photos >= 2)),
+            "error_m": pct((v - true)[m]), "surface_error_m": pct((v - oot)[m]),
+            "wire_height_error_m": pct(dz[m]),
+            "covered_metres": int((m & full).sum()),  # the cell under the metre >= 75 % seen
+            "error_m_covered": pct((v - true)[m & full]),
+            "surface_error_m_covered": pct((v - oot)[m & full]),
+            "within_1_sigma": round(float(np.mean(np.abs(v - true)[m] <= sg[m])), 3)
+            if m.any() else None,
+            "true_violation_metres_seen": int(np.sum(seen2 & (true < thr))),
+            "flagged_of_them": int(np.sum(seen2 & (true < thr) & flag)),
+            "true_violation_metres_all": int(np.sum(true < thr)),
+            "flags_1m_above": int(np.sum((true > thr + 1.0) & flag)), **dense_note}
 
 
 def main() -> int:

@@ -48,6 +48,10 @@ class Surface:
     name: str  # "SfM points" or the file name
     points_enu: np.ndarray  # (N, 3)
     note: str = ""  # what the user should know about it (an unstated vertical datum ...)
+    # per point: how many photos saw it (dense stereo: the distinct photos of the pairs
+    # that found it; SfM points: 2, at least, by construction); None: not from photos
+    photos: np.ndarray | None = None
+    sigma_m: np.ndarray | None = None  # per point: its own vertical sigma (dense stereo)
 
 
 @dataclass
@@ -60,6 +64,12 @@ class WireClearance:
     shortest_m: np.ndarray
     sigma_m: np.ndarray
     violations: list[dict] = field(default_factory=list)
+    # per metre: the photos that saw the surface point setting its clearance (-1: the
+    # surface is not from photos, a user's LiDAR or DSM)
+    photos: np.ndarray = field(default_factory=lambda: np.zeros(0, int))
+    # per metre: the share of the 2 m cell's 0.5 m squares holding a surface point: where
+    # it is low the photos saw part of what lies under the wire there
+    cell_coverage: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def min_vertical_m(self) -> float | None:
@@ -82,7 +92,11 @@ class WireClearance:
                 if len(self.vertical_m) else 0.0,
                 "points_enu_m": np.round(self.points_enu, 3).tolist(),
                 "vertical_m": arr(self.vertical_m), "shortest_m": arr(self.shortest_m),
-                "sigma_m": arr(self.sigma_m), "violations": self.violations}
+                "sigma_m": arr(self.sigma_m),
+                "cell_coverage": arr(self.cell_coverage, 2),
+                "seen_by_photos": None if len(self.photos) and self.photos.max() < 0
+                else [int(x) for x in self.photos],
+                "violations": self.violations}
 
 
 def wire_metres(wire: WireResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -119,6 +133,8 @@ def wire_clearance(wire_id: int, wire: WireResult, surface: Surface,
     s, pts, sig_w = wire_metres(wire)
     n = len(s)
     vert, short, sig = (np.full(n, np.nan) for _ in range(3))
+    seen = np.full(n, -1 if surface.photos is None else 0, int)
+    cover = np.zeros(n)
     sp = surface.points_enu
     if len(sp):
         tree2 = cKDTree(sp[:, :2])
@@ -130,15 +146,41 @@ def wire_clearance(wire_id: int, wire: WireResult, surface: Surface,
             under = cell[cell[:, 2] < p[2]]
             if len(under) < MIN_POINTS:
                 continue
-            top = np.sort(under[:, 2])[-MIN_POINTS:]
+            order = np.argsort(under[:, 2])
+            top = under[order[-MIN_POINTS:], 2]
             vert[i] = p[2] - top[-1]
+            top_index = idx[cell[:, 2] < p[2]][order[-1]]
+            if surface.photos is not None:
+                seen[i] = int(surface.photos[top_index])
             short[i] = float(np.min(np.linalg.norm(under - p, axis=1)))
+            cover[i] = _coverage(cell[:, :2] - p[:2])
+            # the surface's part: the spread of its highest points, at least the top
+            # point's own sigma (dense stereo: from its pair's disparity precision)
             sig_s = float(np.std(top))
+            if surface.sigma_m is not None:
+                sig_s = max(sig_s, float(surface.sigma_m[top_index]))
             sig[i] = np.hypot(sig_w[i] if np.isfinite(sig_w[i]) else 0.0, sig_s)
-    wc = WireClearance(wire_id, surface.name, s, pts, vert, short, sig)
+    wc = WireClearance(wire_id, surface.name, s, pts, vert, short, sig, photos=seen,
+                       cell_coverage=cover)
     if minimum_m is not None:
         wc.violations = violations(wc, minimum_m)
     return wc
+
+
+COVER_SQUARE_M = 0.5  # the squares the cell's coverage is counted in (2 dense voxels)
+
+
+def _coverage(offsets_m: np.ndarray) -> float:
+    """The share of the squares of the cell (disc of CELL_RADIUS_M) holding a point."""
+    g = np.arange(-CELL_RADIUS_M, CELL_RADIUS_M, COVER_SQUARE_M) + COVER_SQUARE_M / 2
+    gx, gy = np.meshgrid(g, g)
+    inside = np.hypot(gx, gy) <= CELL_RADIUS_M
+    k = np.floor((offsets_m + CELL_RADIUS_M) / COVER_SQUARE_M).astype(int)
+    n = len(g)
+    ok = (k >= 0).all(axis=1) & (k < n).all(axis=1)
+    hit = np.zeros((n, n), bool)
+    hit[k[ok, 1], k[ok, 0]] = True
+    return float(np.sum(hit & inside) / np.sum(inside))
 
 
 def violations(wc: WireClearance, minimum_m: float) -> list[dict]:

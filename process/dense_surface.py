@@ -1,22 +1,34 @@
 """A dense surface under the wires from the photos themselves: OpenCV semi-global
-block matching (SGBM) on rectified pairs of neighbouring photos, with the refined
-cameras, kept only in the corridor under the wires.
+block matching (SGBM) on rectified pairs of photos, with the refined cameras, kept
+only in the corridor under the wires.
 
 The SfM points are sparse where the ground is uniform and on foliage (random-22,
-forest: SfM points under 3.5% of the wire metres); SGBM matches every pixel
-along the epipolar lines of a rectified pair; a point is kept where a second pair found the surface too. Pairs are
-consecutive photos
-(sorted by sequence, the left one first) whose baseline lies across the image
-(horizontal stereo after rectification); a vertical pair is skipped. Photos are matched at
-``MATCH_WIDTH_PX`` wide. The disparity range comes from the SfM points under the
-wires (their depth in the pair, +- 30%).
+forest: SfM points under 4 % of the wire metres); SGBM matches every pixel along the
+epipolar lines of a rectified pair.
+
+**Pairs.** Any two registered photos, not only consecutive ones, whose baseline B
+over the depth Z of the corridor gives the depth precision the clearance needs
+(``sigma_Z = Z^2 sigma_d / (f B)``, see ``MIN_BASE_RATIO``) and whose views are still
+alike enough for block matching (``MAX_BASE_RATIO``, ``MAX_ROTATION_DEG``). They are
+chosen greedily until every sample of the corridor under the wires (every wire metre,
+on the ground under it) is seen by two pairs, or ``max_pairs`` are matched: first the
+pair that sees most samples still short of two.
+
+**Kept.** A point is kept where a second pair found the surface too (the same
+``CHECK_VOXEL_M`` cell): a mismatch is one pair's. Each kept point carries how many
+distinct photos its cell was found in: the clearance says per wire metre how many
+photos saw the surface under it.
+
+Photos are matched at ``MATCH_WIDTH_PX`` wide. The disparity range runs from the
+farthest SfM point under the wires (+30 %) to the nearest of them and of the wires
+themselves (-30 %): a surface under a wire can be nearer to an oblique camera than the
+wire, but not by much more than the corridor's width.
 """
 
 from __future__ import annotations
 
-import itertools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -26,13 +38,27 @@ from capture.flightlog import FlightLog
 MATCH_WIDTH_PX = 1200  # SGBM cost grows with pixels x disparities: ~1-2 s a pair at this size
 CORRIDOR_M = 6.0  # kept within this distance (horizontal) of a wire: the 2 m cell + swing
 VOXEL_M = 0.25  # one point per voxel: the clearance's 2 m cell holds ~200 of them
-DEPTH_MARGIN = 0.3  # the disparity search spans the SfM depths +- 30 %
+DEPTH_MARGIN = 0.3  # the disparity search spans the depths +- 30 %
 # stereo points this close to a wire are the wire (SGBM's 5 px block at 30 m and 1000 px
 # focal length smears it by ~0.15 m; its position sigma and the matching's: 1 m in all)
 WIRE_TUBE_M = 1.0
 SUPPORT_M = 3.0  # around a wire's end: the pole or tower it hangs from
 MIN_NEIGHBOURS = 4  # a flat patch of 0.25 m voxels has ~12 within 0.5 m, a stray match ~0
 CHECK_VOXEL_M = 0.5  # two pairs' points of one surface fall in one such cell (noise ~3 cm)
+# depth precision: SGBM's disparity is good to ~0.3 px (1/16 px steps, noise of the
+# photos); the clearance should reach 0.1 m sigma (a third of the issue's 0.3 m p95), so
+# B/Z >= Z sigma_d / (f sigma_Z): at Z = 30 m and f = 770 px (1200 px wide), 0.12
+DISPARITY_SIGMA_PX = 0.3
+TARGET_SIGMA_M = 0.1
+# block matching needs the two views alike: a convergence under ~30 deg (B/Z <= 0.55) and
+# little roll between them (the rectification then warps the images little)
+MAX_BASE_RATIO = 0.55
+MAX_ROTATION_DEG = 30.0
+MAX_PAIRS = 40  # ~1-2 s each: a minute of stereo at most
+# SGBM's cost is pixels x disparities: a pair whose depth range needs more is matched at
+# a smaller size (its depth precision falls in proportion; drone-3wire's pairs: ~100-200)
+MAX_DISPARITIES = 256
+IMAGE_MARGIN = 0.05  # a sample near the image border is cut by the rectification
 
 
 @dataclass
@@ -40,14 +66,22 @@ class DenseSurface:
     points_enu: np.ndarray  # (N, 3)
     pairs_used: int
     pairs_skipped: list[str]
+    photos: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # (N,) per point
+    pairs: list[tuple[int, int]] = field(default_factory=list)  # the photo seqs matched
+    sigma_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) vertical, 1 sigma
 
 
 def _voxel(points: np.ndarray, size: float) -> np.ndarray:
+    return points[_voxel_index(points, size)]
+
+
+def _voxel_index(points: np.ndarray, size: float) -> np.ndarray:
+    """The first point of every voxel of ``size``."""
     if not len(points):
-        return points
+        return np.zeros(0, int)
     keys = np.floor(points / size).astype(np.int64)
     _, first = np.unique(keys, axis=0, return_index=True)
-    return points[np.sort(first)]
+    return np.sort(first)
 
 
 def _corridor(points: np.ndarray, wires: list[np.ndarray]) -> np.ndarray:
@@ -78,18 +112,28 @@ def _not_wires_or_supports(points: np.ndarray, wires: list[np.ndarray]) -> np.nd
     return keep
 
 
-def _seen_by_two_pairs(per_pair: list[np.ndarray]) -> np.ndarray:
-    """The points of every pair whose CHECK_VOXEL_M cell another pair also found: the
-    surface under a wire is seen by several neighbouring pairs, a mismatch by one
-    (drone-3wire: a patch 0.25 m under two wires, from one pair, read as an obstacle)."""
+def _seen_by_two_pairs(per_pair: list[np.ndarray], pair_seqs: list[tuple[int, int]],
+                       per_pair_sigma: list[np.ndarray]
+                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The points of every pair whose CHECK_VOXEL_M cell another pair also found (the
+    surface under a wire is seen by several pairs, a mismatch by one; drone-3wire: a
+    patch 0.25 m under two wires, from one pair, read as an obstacle), and for each the
+    number of distinct photos of the pairs that found its cell."""
     if len(per_pair) < 2:
-        return np.zeros((0, 3))
-    keys = [np.unique(np.floor(p / CHECK_VOXEL_M).astype(np.int64), axis=0) for p in per_pair]
-    allk, counts = np.unique(np.vstack(keys), axis=0, return_counts=True)
-    good = {tuple(k) for k in allk[counts >= 2]}
-    pts = _voxel(np.vstack(per_pair), VOXEL_M)
-    cell = np.floor(pts / CHECK_VOXEL_M).astype(np.int64)
-    return pts[np.array([tuple(c) in good for c in cell], bool)]
+        return np.zeros((0, 3)), np.zeros(0, int), np.zeros(0)
+    cells: dict[tuple, set[int]] = {}
+    found: dict[tuple, int] = {}
+    for pts, seqs in zip(per_pair, pair_seqs):
+        for k in {tuple(c) for c in np.floor(pts / CHECK_VOXEL_M).astype(np.int64)}:
+            cells.setdefault(k, set()).update(seqs)
+            found[k] = found.get(k, 0) + 1
+    allp = np.vstack(per_pair)
+    first = _voxel_index(allp, VOXEL_M)
+    pts, sig = allp[first], np.concatenate(per_pair_sigma)[first]
+    keys = [tuple(c) for c in np.floor(pts / CHECK_VOXEL_M).astype(np.int64)]
+    keep = np.array([found[k] >= 2 for k in keys], bool)
+    photos = np.array([len(cells[k]) for k in keys], int)
+    return pts[keep], photos[keep], sig[keep]
 
 
 def _surface_only(points: np.ndarray) -> np.ndarray:
@@ -103,73 +147,170 @@ def _surface_only(points: np.ndarray) -> np.ndarray:
     return n > MIN_NEIGHBOURS
 
 
-def dense_surface(rec, max_pairs: int = 12) -> DenseSurface:
+def corridor_samples(wires: list[np.ndarray], ground: np.ndarray) -> np.ndarray:
+    """One sample a wire metre, on the ground under it (the 10th percentile of the SfM
+    points within 15 m; the wire's own point 10 m lower where none are)."""
+    from scipy.spatial import cKDTree
+
+    out = []
+    tree = cKDTree(ground[:, :2]) if len(ground) else None
+    for w in wires:
+        w = np.asarray(w, float)
+        step = max(1, int(np.rint(1.0 / max(np.median(np.linalg.norm(np.diff(w, axis=0),
+                                                                     axis=1)), 1e-3))))
+        for p in w[::step]:
+            near = tree.query_ball_point(p[:2], 15.0) if tree is not None else []
+            z = np.percentile(ground[near, 2], 10) if len(near) >= 5 else p[2] - 10.0
+            out.append([p[0], p[1], z])
+    return np.asarray(out, float).reshape(-1, 3)
+
+
+def _visible(samples: np.ndarray, R: np.ndarray, c: np.ndarray, K: np.ndarray,
+             size: tuple[int, int]) -> np.ndarray:
+    pc = (samples - c) @ R
+    z = pc[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u = K[0, 0] * pc[:, 0] / z + K[0, 2]
+        v = K[1, 1] * pc[:, 1] / z + K[1, 2]
+    mw, mh = IMAGE_MARGIN * size[0], IMAGE_MARGIN * size[1]
+    return (z > 0) & (u > mw) & (u < size[0] - mw) & (v > mh) & (v < size[1] - mh)
+
+
+def choose_pairs(seqs: list[int], R: dict[int, np.ndarray], c: dict[int, np.ndarray],
+                 K: np.ndarray, size: tuple[int, int], samples: np.ndarray,
+                 max_pairs: int = MAX_PAIRS) -> list[tuple[int, int]]:
+    """Pairs of photos (module docstring): B/Z in [MIN, MAX], alike views, chosen
+    greedily until every corridor sample is in two pairs."""
+    vis = {s: _visible(samples, R[s], c[s], K, size) for s in seqs}
+    f = float(K[0, 0])
+    cands = []
+    for i, s1 in enumerate(seqs):
+        for s2 in seqs[i + 1:]:
+            both = vis[s1] & vis[s2]
+            if not both.any():
+                continue
+            depth = float(np.median((samples[both] - c[s1]) @ R[s1][:, 2]))
+            base = float(np.linalg.norm(c[s1] - c[s2]))
+            ratio = base / max(depth, 1e-6)
+            need = depth * DISPARITY_SIGMA_PX / (f * TARGET_SIGMA_M)
+            rot = math.degrees(math.acos(np.clip((np.trace(R[s1].T @ R[s2]) - 1) / 2, -1, 1)))
+            if need <= ratio <= MAX_BASE_RATIO and rot <= MAX_ROTATION_DEG:
+                cands.append(((s1, s2), both))
+    cover = np.zeros(len(samples), int)
+    chosen: list[tuple[int, int]] = []
+    while cands and len(chosen) < max_pairs:
+        gains = [int(np.sum(both & (cover < 2))) for _, both in cands]
+        k = int(np.argmax(gains))
+        if gains[k] == 0:
+            break
+        pair, both = cands.pop(k)
+        cover += both
+        chosen.append(pair)
+    return chosen
+
+
+def _rectify(a: int, b: int, Rw: dict, cw: dict, K: np.ndarray, D: np.ndarray,
+             size: tuple[int, int]):
+    """(left, right, r1, r2, P1, P2, Q, baseline) of photos a, b (the left one first), or
+    None for a pair whose baseline runs along the images' height."""
+    for _ in range(2):
+        R = Rw[b].T @ Rw[a]
+        T = Rw[b].T @ (cw[a] - cw[b])
+        r1, r2, P1, P2, Q, _, _ = cv2.stereoRectify(K, D, K, D, size, R, T.reshape(3, 1),
+                                                    alpha=0)
+        if abs(P2[1, 3]) > abs(P2[0, 3]):
+            return None
+        if P2[0, 3] < 0:  # b to the right of a: a is the left image
+            return a, b, r1, r2, P1, P2, Q, float(np.linalg.norm(T))
+        a, b = b, a
+    return None
+
+
+def dense_surface(rec, max_pairs: int = MAX_PAIRS) -> DenseSurface:
     st, prob, cam = rec.solution.state, rec.problem, rec.camera
     wires = [w.points_enu for w in rec.wires]
     seqs = sorted(prob.seqs)
-    images = {p.seq: p.decode() for p in FlightLog.open(rec.log_path).iter_photos()
-              if p.seq in set(seqs)}
     scale = min(1.0, MATCH_WIDTH_PX / cam.width)
     size = (round(cam.width * scale), round(cam.height * scale))
     K = cam.K.copy()
     K[:2] *= scale
     D = np.asarray(cam.D, float)
+    Rw = {s: st.R[prob.cam_index[s]] for s in seqs}  # camera -> enu
+    cw = {s: st.c[prob.cam_index[s]] for s in seqs}
     sfm = rec.sfm_points if rec.sfm_points is not None else np.zeros((0, 3))
     sfm_under = sfm[_corridor(sfm, wires)]
-    out, skipped, used = [], [], 0
-    for s1, s2 in list(itertools.pairwise(seqs))[:max_pairs]:
-        for _ in range(2):  # the first camera of the pair must be the left one
-            i1, i2 = prob.cam_index[s1], prob.cam_index[s2]
-            R1w, c1 = st.R[i1], st.c[i1]  # camera -> enu, centre
-            R2w, c2 = st.R[i2], st.c[i2]
-            R = R2w.T @ R1w
-            T = R2w.T @ (c1 - c2)
-            r1, r2, P1, P2, Q, _, _ = cv2.stereoRectify(K, D, K, D, size, R,
-                                                        T.reshape(3, 1), alpha=0)
-            if P2[0, 3] < 0 or abs(P2[1, 3]) > abs(P2[0, 3]):
-                break
-            s1, s2 = s2, s1
-        if abs(P2[1, 3]) > abs(P2[0, 3]):
-            skipped.append(f"photos {s1}/{s2}: their baseline runs along the image's height")
+    samples = corridor_samples(wires, sfm)
+    pairs = choose_pairs(seqs, Rw, cw, K, size, samples, max_pairs)
+    wanted = {s for p in pairs for s in p}
+    images = {p.seq: p.decode() for p in FlightLog.open(rec.log_path).iter_photos()
+              if p.seq in wanted}
+    wire_pts = np.vstack(wires) if wires else np.zeros((0, 3))
+    out, out_seqs, out_sig, skipped = [], [], [], []
+    for a, b in pairs:
+        rect = _rectify(a, b, Rw, cw, K, D, size)
+        if rect is None:  # a vertical pair: the images' columns
+            skipped.append(f"photos {a}/{b}: their baseline runs along the image's height")
             continue
-        f_rect, base = float(P1[0, 0]), float(np.linalg.norm(T))
-        depth = (sfm_under - c1) @ R1w[:, 2] if len(sfm_under) else np.zeros(0)
-        depth = depth[depth > 0]
-        if len(depth) < 10:
-            skipped.append(f"photos {s1}/{s2}: too few SfM points under the wires to bound "
+        a, b, r1, r2, P1, P2, Q, base = rect
+        under = sfm_under[_visible(sfm_under, Rw[a], cw[a], K, size)]
+        near = np.vstack([under, wire_pts[_visible(wire_pts, Rw[a], cw[a], K, size)]])
+        depth_far = (under - cw[a]) @ Rw[a][:, 2]
+        depth_near = (near - cw[a]) @ Rw[a][:, 2]
+        depth_far, depth_near = depth_far[depth_far > 0], depth_near[depth_near > 0]
+        if len(depth_far) < 10:
+            skipped.append(f"photos {a}/{b}: too few SfM points under the wires to bound "
                            f"the depth")
             continue
-        d_lo = f_rect * base / (np.percentile(depth, 99) * (1 + DEPTH_MARGIN))
-        d_hi = f_rect * base / (np.percentile(depth, 1) * (1 - DEPTH_MARGIN))
-        min_d = math.floor(d_lo)
-        num_d = math.ceil((d_hi - min_d) / 16.0) * 16
-        if num_d > 512:
-            skipped.append(f"photos {s1}/{s2}: the disparity range ({num_d} px) is too wide")
+        # nearest: the SfM points under the wires (-30 %), or a surface up to the corridor's
+        # half-width nearer than the wires (the wire points in view, their 5th percentile)
+        nearest = min(np.percentile(depth_far, 1) * (1 - DEPTH_MARGIN),
+                      np.percentile(depth_near, 5) - CORRIDOR_M)
+        nearest = max(nearest, 0.5 * np.percentile(depth_far, 1))
+        farthest = np.percentile(depth_far, 99) * (1 + DEPTH_MARGIN)
+        span_px = float(P1[0, 0]) * base * (1 / nearest - 1 / farthest)
+        Kp, sizep = K, size
+        if span_px > MAX_DISPARITIES:  # a wide baseline over deep ground: match smaller
+            k = MAX_DISPARITIES / span_px
+            Kp = K.copy()
+            Kp[:2] *= k
+            sizep = (round(size[0] * k), round(size[1] * k))
+            a, b, r1, r2, P1, P2, Q, base = _rectify(a, b, Rw, cw, Kp, D, sizep)
+        f_rect = float(P1[0, 0])
+        min_d = math.floor(f_rect * base / farthest)
+        num_d = max(16, math.ceil((f_rect * base / nearest - min_d) / 16.0) * 16)
+        if min_d + num_d > sizep[0] - 3:  # SGBM needs the search inside the image
+            skipped.append(f"photos {a}/{b}: the views overlap too little after "
+                           f"rectification")
             continue
-        # P2[0, 3] < 0 means the second camera is to the right: left = 1st
-        left, right = (s1, s2) if P2[0, 3] < 0 else (s2, s1)
         maps = {}
-        for s, rr, PP in ((s1, r1, P1), (s2, r2, P2)):
-            img = cv2.resize(images[s], size, interpolation=cv2.INTER_AREA)
-            m1, m2 = cv2.initUndistortRectifyMap(K, D, rr, PP, size, cv2.CV_32FC1)
+        for s, rr, PP in ((a, r1, P1), (b, r2, P2)):
+            img = cv2.resize(images[s], sizep, interpolation=cv2.INTER_AREA)
+            m1, m2 = cv2.initUndistortRectifyMap(Kp, D, rr, PP, sizep, cv2.CV_32FC1)
             maps[s] = cv2.cvtColor(cv2.remap(img, m1, m2, cv2.INTER_LINEAR), cv2.COLOR_BGR2GRAY)
-        if left != s1:  # disparities positive from the left image: swap the roles
-            skipped.append(f"photos {s1}/{s2}: the later photo lies left of the earlier "
-                           f"one (not handled)")
-            continue
         sgbm = cv2.StereoSGBM_create(minDisparity=min_d, numDisparities=num_d, blockSize=5,
                                      P1=8 * 25, P2=32 * 25, uniquenessRatio=10,
                                      speckleWindowSize=100, speckleRange=2,
                                      disp12MaxDiff=1, mode=cv2.STEREO_SGBM_MODE_SGBM)
-        disp = sgbm.compute(maps[left], maps[right]).astype(np.float32) / 16.0
+        disp = sgbm.compute(maps[a], maps[b]).astype(np.float32) / 16.0
         valid = disp > min_d
         xyz = cv2.reprojectImageTo3D(disp, Q)[valid]
-        pts_cam1 = xyz @ r1  # rectified cam1 -> cam1 (r1 rotates cam1 into rectified)
-        enu = pts_cam1 @ R1w.T + c1
-        enu = enu[np.all(np.isfinite(enu), axis=1)]
+        # the depth's sigma from the disparity's: Z^2 sigma_d / (f B); its vertical part
+        # is what the clearance feels (the ray's vertical share)
+        ray = xyz @ r1 @ Rw[a].T
+        rng = np.linalg.norm(xyz, axis=1)
+        sig_z = xyz[:, 2] ** 2 * DISPARITY_SIGMA_PX / (f_rect * base)
+        sig_v = sig_z * np.abs(ray[:, 2]) / np.maximum(rng, 1e-9) * rng / np.maximum(
+            xyz[:, 2], 1e-9)
+        enu = ray + cw[a]
+        fin = np.all(np.isfinite(enu), axis=1)
+        enu, sig_v = enu[fin], sig_v[fin]
         keep = _corridor(enu, wires)
-        out.append(_voxel(enu[keep], VOXEL_M))
-        used += 1
-    pts = _seen_by_two_pairs(out)
-    pts = pts[_not_wires_or_supports(pts, wires)]
-    return DenseSurface(pts[_surface_only(pts)], used, skipped)
+        idx = _voxel_index(enu[keep], VOXEL_M)
+        out.append(enu[keep][idx])
+        out_sig.append(sig_v[keep][idx])
+        out_seqs.append((a, b))
+    pts, photos, sig = _seen_by_two_pairs(out, out_seqs, out_sig)
+    keep = _not_wires_or_supports(pts, wires)
+    pts, photos, sig = pts[keep], photos[keep], sig[keep]
+    keep = _surface_only(pts)
+    return DenseSurface(pts[keep], len(out), skipped, photos[keep], out_seqs, sig[keep])

@@ -116,7 +116,8 @@ def assess(rec: Reconstruction, opts: OutputOptions = OutputOptions()) -> Assess
     dense_points = np.zeros((0, 3))
     surfaces: list[Surface] = []
     if rec.sfm_points is not None and len(rec.sfm_points):
-        surfaces.append(Surface("SfM points", np.asarray(rec.sfm_points, float)))
+        sfm = np.asarray(rec.sfm_points, float)
+        surfaces.append(Surface("SfM points", sfm, photos=np.full(len(sfm), 2)))
     dense_info = None
     if opts.dense_surface and rec.problem is not None and rec.wires:
         import cv2
@@ -130,10 +131,12 @@ def assess(rec: Reconstruction, opts: OutputOptions = OutputOptions()) -> Assess
                             f"clearance is to the SfM points only")
         else:
             dense_info = {"pairs_used": ds.pairs_used, "pairs_skipped": ds.pairs_skipped,
+                          "pairs": [list(p) for p in ds.pairs],
                           "points": len(ds.points_enu)}
             dense_points = ds.points_enu
             if len(ds.points_enu):
-                surfaces.append(Surface("dense stereo", ds.points_enu))
+                surfaces.append(Surface("dense stereo", ds.points_enu, photos=ds.photos,
+                                        sigma_m=ds.sigma_m))
             else:
                 warnings.append("stereo on neighbouring photos gave no surface under the "
                                 "wires; clearance is to the SfM points only")

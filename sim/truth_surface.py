@@ -73,3 +73,78 @@ def true_clearance(points_enu: np.ndarray, truth_wire: np.ndarray, surface: np.n
         if len(under):
             out[i] = z - under[:, 2].max()
     return out
+
+
+def true_tops(points_enu: np.ndarray, truth_wire: np.ndarray, surface: np.ndarray
+              ) -> np.ndarray:
+    """(M, 3) the highest true surface point within the 2 m cell under each wire metre
+    (under the true wire there); NaN where there is none."""
+    from scipy.spatial import cKDTree
+
+    tw = cKDTree(truth_wire[:, :2])
+    ts = cKDTree(surface[:, :2])
+    out = np.full((len(points_enu), 3), np.nan)
+    for i, p in enumerate(points_enu):
+        z = truth_wire[tw.query(p[:2])[1], 2]
+        cell = surface[ts.query_ball_point(p[:2], CELL_RADIUS_M)]
+        cell = cell[cell[:, 2] < z]
+        if len(cell):
+            out[i] = cell[np.argmax(cell[:, 2])]
+    return out
+
+
+OCCLUDER_M = 0.15  # a ray passing this close to a true surface sample (0.2 m apart) hits it
+RAY_STEP_M = 0.1
+NEAR_TARGET_M = 0.5  # the last stretch of the ray: the target's own surface
+
+
+def photos_seeing(targets_enu: np.ndarray, photos: list[dict], camera: dict,
+                  surface: np.ndarray) -> np.ndarray:
+    """How many of the true photos see each target point: in front of the camera,
+    inside the image (with its distortion), and no true surface sample within
+    OCCLUDER_M of the ray before the last NEAR_TARGET_M (trees, roofs, the ground in
+    between; the wires, a few cm thick, are left out)."""
+    import cv2
+    from scipy.spatial import cKDTree
+
+    from capture.rotations import quat_to_matrix
+
+    K = np.asarray(camera["K"], float).reshape(3, 3)
+    D = np.asarray(camera["D"], float)
+    w, h = camera["width"], camera["height"]
+    tree = cKDTree(surface)
+    count = np.zeros(len(targets_enu), int)
+    ok_t = np.all(np.isfinite(targets_enu), axis=1)
+    for ph in photos:
+        R = quat_to_matrix(ph["q_enu_camera_xyzw"])  # camera -> enu
+        c = np.asarray(ph["position_enu_m"], float)
+        pc = (targets_enu[ok_t] - c) @ R
+        front = pc[:, 2] > 0.5
+        uv = np.full((len(pc), 2), -1.0)
+        if front.any():
+            uv[front] = cv2.projectPoints(pc[front].reshape(-1, 1, 3), np.zeros(3),
+                                          np.zeros(3), K, D)[0].reshape(-1, 2)
+        inside = front & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+        idx = np.nonzero(ok_t)[0][inside]
+        for k in idx:
+            t = targets_enu[k]
+            d = np.linalg.norm(t - c)
+            s = np.arange(0.0, d - NEAR_TARGET_M, RAY_STEP_M)
+            ray = c + np.outer(s / d, t - c)
+            hit = tree.query(ray, distance_upper_bound=OCCLUDER_M)[0]
+            if not np.isfinite(hit).any():
+                count[k] += 1
+    return count
+
+
+def similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """(scale, R, t) with dst ~ scale R src + t, least squares (Umeyama 1991)."""
+    ms, md = src.mean(axis=0), dst.mean(axis=0)
+    a, b = src - ms, dst - md
+    U, S, Vt = np.linalg.svd(b.T @ a / len(src))
+    E = np.eye(3)
+    if np.linalg.det(U @ Vt) < 0:
+        E[2, 2] = -1
+    R = U @ E @ Vt
+    scale = float(np.trace(np.diag(S) @ E) / (a ** 2).sum(axis=1).mean())
+    return scale, R, md - scale * R @ ms
