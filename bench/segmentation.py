@@ -47,6 +47,11 @@ PROVENANCE = """constants and where they were chosen:
   detector (sigmas, hysteresis percentiles, grouping tolerances; process/segment_ridge.py):
       set by hand on PLDM and the simulator in earlier rounds, before these folds existed;
       they are the same for every fold (not cross-validated)
+  local noise normalisation (segment_ridge noise_norm, window): --detector-cv chooses it
+      per outer fold from DETECTOR_GRID (on / off, window 0.009 or 0.018 x diagonal) on the
+      training folds only; the idea and its cap (3 x median response) came from one look at
+      how much of each TTPLA cable (all 8 photos) passed the thresholds, so TTPLA is not
+      fully unseen for it
   classifier coefficients (process/seg_confidence.py): fitted on the training folds only
   classifier L2 penalty: chosen inside the training folds (inner 4-fold split)
   candidate length 0.15 x diagonal (segment_ridge min_length_frac; was 0.25): compared on
@@ -56,9 +61,20 @@ PROVENANCE = """constants and where they were chosen:
       wire at >= 50 % of its points: the benchmark's and this bench's definitions"""
 
 
-def candidate_config() -> SegmentConfig:
+# The detector settings chosen by cross-validation: each outer fold picks one of these on
+# its training folds only (held-out F of an inner 4-fold split, see choose_detector), and
+# is scored with its pick. The first entry is the shipped RidgeConfig's defaults.
+DETECTOR_GRID: dict[str, dict] = {
+    "local 0.009": {},  # the shipped default: noise_norm on, window 0.009 x diagonal
+    "local 0.018": {"noise_window_frac": 0.018},
+    "raw only": {"noise_norm": False},  # the detector before this round
+}
+
+
+def candidate_config(overrides: dict | None = None) -> SegmentConfig:
     """Every candidate curve the detector hands to the classifier, unclassified."""
-    return SegmentConfig(ridge=RidgeConfig(min_confidence=0.0, classify=False))
+    return SegmentConfig(ridge=RidgeConfig(min_confidence=0.0, classify=False,
+                                           **(overrides or {})))
 
 
 def on_truth_frac(photo: Photo, dist: np.ndarray, pts: np.ndarray, width_px: float) -> float:
@@ -69,11 +85,11 @@ def on_truth_frac(photo: Photo, dist: np.ndarray, pts: np.ndarray, width_px: flo
     return float((dist[q[:, 1], q[:, 0]] <= tol).mean())
 
 
-def candidates(photos: list[Photo]) -> list[dict]:
+def candidates(photos: list[Photo], overrides: dict | None = None) -> list[dict]:
     """Per photo: its candidate curves (features, label) and the seconds taken; cached by
     the detector's code and configuration."""
     src = (Path(__file__).resolve().parents[1] / "process")
-    key = hashlib.sha1(repr(candidate_config()).encode() + b"".join(
+    key = hashlib.sha1(repr(candidate_config(overrides)).encode() + b"".join(
         (src / f).read_bytes() for f in ("segment_ridge.py", "seg_features.py", "segment.py")
     )).hexdigest()[:12]
     path = CACHE / f"candidates-{key}.pkl"
@@ -85,7 +101,7 @@ def candidates(photos: list[Photo]) -> list[dict]:
     for p in photos:
         img = p.image()
         t = time.perf_counter()
-        wires = segment(img, candidate_config())
+        wires = segment(img, candidate_config(overrides))
         seconds = time.perf_counter() - t
         dist = p.truth_distance()
         for wi in wires.wires:
@@ -160,31 +176,81 @@ def choose_l2(train: list[dict], grid=(0.1, 0.3, 1.0, 3.0, 10.0, 30.0)) -> float
     return best
 
 
-def held_back(items: list[dict], groups: np.ndarray) -> list[Wires2D]:
-    """Each photo's curves with the confidence of a model that never saw its group."""
+def held_back(items: list[dict], groups: np.ndarray, l2: float | None = None
+              ) -> list[Wires2D]:
+    """Each photo's curves with the confidence of a model that never saw its group
+    (``l2`` None: the penalty chosen inside the training groups)."""
     out: list[Wires2D | None] = [None] * len(items)
     for g in np.unique(groups):
         train = [it for it, gi in zip(items, groups) if gi != g]
-        model = _fit(train, choose_l2(train))
+        model = _fit(train, choose_l2(train) if l2 is None else l2)
         for i in np.flatnonzero(groups == g):
-            wires = items[i]["wires"]
-            new = [dataclasses.replace(wi, confidence=float(p)) for wi, p in
-                   zip(wires.wires, model.probability([wi.extra["features"]
-                                                        for wi in wires.wires]))]
-            out[i] = dataclasses.replace(wires, wires=new)
+            out[i] = _scored(items[i], model)
     return out  # type: ignore[return-value]
 
 
-def report(photos: list[Photo], preds: list[Wires2D], threshold: float) -> dict[str, dict]:
-    """Per data set: ODS and fixed-threshold P/R/F; TTPLA cables found and curves off."""
+def _scored(item: dict, model) -> Wires2D:
+    wires = item["wires"]
+    new = [dataclasses.replace(wi, confidence=float(p)) for wi, p in
+           zip(wires.wires, model.probability([wi.extra["features"] for wi in wires.wires]))]
+    return dataclasses.replace(wires, wires=new)
+
+
+def objective(photos: list[Photo], preds: list[Wires2D]) -> float:
+    """One number to choose the detector by: the mean over the data sets of F at the report
+    threshold (TTPLA: F of cables found and curves on a cable)."""
+    fs = []
+    for ds, r in report(photos, preds, REPORT_THRESHOLD, ods=False).items():
+        if "found" in r:
+            rec = r["found"] / max(1, r["labelled"])
+            prec = 1.0 - r["off"] / r["curves"] if r["curves"] else 0.0
+            fs.append(2 * rec * prec / (rec + prec) if rec + prec > 0 else 0.0)
+        else:
+            fs.append(r["fixed"].f1)
+    return float(np.mean(fs))
+
+
+def nested_detector(by_setting: dict[str, list[dict]], groups: np.ndarray
+                    ) -> tuple[list[Wires2D], dict[int, tuple[str, dict[str, float]]]]:
+    """Held-back predictions where each outer fold also chose the detector setting on its
+    training folds only: every setting's classifier is cross-validated inside those folds
+    (inner 4-fold, fixed penalty ``L2`` for speed), the best ``objective`` wins, and the
+    fold is scored by that setting's detector and a classifier fitted on all its training
+    folds (penalty chosen inside them)."""
+    n = len(groups)
+    out: list[Wires2D | None] = [None] * n
+    chosen: dict[int, tuple[str, dict[str, float]]] = {}
+    for g in np.unique(groups):
+        tr = np.flatnonzero(groups != g)
+        scores = {}
+        for name, items in by_setting.items():
+            train = [items[i] for i in tr]
+            inner = held_back(train, folds_of(train, 4), L2)
+            scores[name] = objective([it["photo"] for it in train], inner)
+        best = max(scores, key=lambda k: scores[k])
+        chosen[int(g)] = (best, scores)
+        items = by_setting[best]
+        train = [items[i] for i in tr]
+        model = _fit(train, choose_l2(train))
+        for i in np.flatnonzero(groups == g):
+            out[i] = _scored(items[i], model)
+    return out, chosen  # type: ignore[return-value]
+
+
+def report(photos: list[Photo], preds: list[Wires2D], threshold: float, ods: bool = True
+           ) -> dict[str, dict]:
+    """Per data set: ODS (``ods``) and fixed-threshold P/R/F; TTPLA cables found and curves
+    off."""
     out: dict[str, dict] = {}
     for ds in sorted({p.dataset for p in photos}):
         idx = [i for i, p in enumerate(photos) if p.dataset == ds]
         two = photos[idx[0]].two_edges
         pairs = [(preds[i], photos[i].gt) for i in idx]
-        ods = best_f1(pairs, np.linspace(0.0, 0.95, 20), two)
-        fixed = best_f1(pairs, np.array([threshold]), two)
-        row = {"ods": ods, "fixed": fixed}
+        row: dict = {}
+        if ods or ds != "ttpla":  # the objective's TTPLA term is the cable count alone
+            row["fixed"] = best_f1(pairs, np.array([threshold]), two)
+            row["ods"] = best_f1(pairs, np.linspace(0.0, 0.95, 20), two) if ods \
+                else row["fixed"]
         if ds == "ttpla":
             found = labelled = curves = off = 0
             worst = 0
@@ -312,6 +378,9 @@ def main() -> None:
     ap.add_argument("--sim", type=int, default=4, metavar="N",
                     help="photos from N random simulator scenes (0: none)")
     ap.add_argument("--sim-first-seed", type=int, default=1001)
+    ap.add_argument("--detector-cv", action="store_true",
+                    help="also choose the detector setting (DETECTOR_GRID) per outer fold on its "
+                    "training folds (detects every photo once per setting; cached)")
     ap.add_argument("--train", action="store_true",
                     help="fit the shipped classifier on all three sets, write "
                     "process/seg_confidence.json")
@@ -329,6 +398,24 @@ def main() -> None:
     preds = held_back(items, groups)
     print_table(f"default, held-back folds ({args.folds}-fold, each data set dealt round the "
                 "folds)", report(photos, preds, REPORT_THRESHOLD))
+    if args.detector_cv:
+        by_setting = {name: items if not ov else candidates(photos, ov)
+                      for name, ov in DETECTOR_GRID.items()}
+        nested, chosen = nested_detector(by_setting, groups)
+        print("\ndetector setting chosen per outer fold on its training folds only (inner "
+              "4-fold objective: mean F at 0.5 over the data sets)")
+        for g, (best, sc) in chosen.items():
+            print(f"  fold {g}: {best:12s} " + "  ".join(f"{k} {v:.3f}" for k, v in sc.items()))
+        print_table("default, held-back folds, detector setting AND classifier chosen on the "
+                    "training folds (the figure to trust)", report(photos, nested,
+                                                                   REPORT_THRESHOLD))
+        whole = {name: objective(photos, held_back(its, groups, L2))
+                 for name, its in by_setting.items()}
+        print("  all three sets (what the shipped default is chosen on): " +
+              "  ".join(f"{k} {v:.3f}" for k, v in whole.items()) +
+              f" -> {max(whole, key=lambda k: whole[k])}")
+        for g in np.unique(groups):
+            print(f"  fold {g} scored with: {chosen[int(g)][0]}")
     f0 = np.flatnonzero(groups == 0)
     print_table("default, fold 0 alone (never looked at this round: the detector's candidate "
                 "settings were compared on folds 1-4 only)",

@@ -54,6 +54,16 @@ class RidgeConfig:
     classify: bool = True  # False: the heuristic score only (the classical fallback)
     single_polarity: bool = False  # True: wires of a photo share one polarity, drop the other
     detect_max_px: int = 1600  # larger photos: detect on a reduced copy, refine at full size
+    # a centre point is a candidate if its response is high for the photo (percentiles of
+    # the raw response) *or* high for its neighbourhood: the response over the local mean
+    # response (clutter: grass, gravel, canopy), each point's say in that mean capped at
+    # `noise_clip` x the photo's median response so that a wire (or its neighbours in a
+    # bundle) does not raise its own background. Window: `noise_window_frac` of the
+    # detection photo's diagonal. A sunlit wire over grass (TTPLA 06_5355) had 1-8 % of its
+    # length above the raw 90th percentile, 78-86 % above the local one.
+    noise_norm: bool = True
+    noise_clip: float = 3.0
+    noise_window_frac: float = 0.009  # 16 px at 1600x900
     refine_radius_px: float = 4.0  # full-size search either side of the reduced-size curve
 
 
@@ -511,6 +521,15 @@ def _refine(gray: np.ndarray, pts: np.ndarray, polarity: int, radius: float
     return out[ok], width
 
 
+def _local_relative(abs_resp: np.ndarray, iy: np.ndarray, ix: np.ndarray, diag: float,
+                    cfg: RidgeConfig) -> np.ndarray:
+    """Each centre point's response over the mean response around it (see ``noise_norm``)."""
+    med = float(np.median(abs_resp)) + 1e-9
+    clipped = np.minimum(abs_resp, np.float32(cfg.noise_clip * med))
+    local = cv2.GaussianBlur(clipped, (0, 0), max(1.0, cfg.noise_window_frac * diag))
+    return abs_resp[iy, ix] / (local[iy, ix] + 0.5 * med)
+
+
 def _detect(gray: np.ndarray, cfg: RidgeConfig) -> Wires2D:
     h, w = gray.shape
     diag = float(np.hypot(h, w))
@@ -523,12 +542,18 @@ def _detect(gray: np.ndarray, cfg: RidgeConfig) -> Wires2D:
     low = np.percentile(mag, cfg.low_percentile)
     high = np.percentile(mag, cfg.high_percentile)
     cand = mag >= low
+    is_strong = mag >= high
+    if cfg.noise_norm:
+        local = _local_relative(np.abs(resp), iy, ix, diag, cfg)
+        cand |= local >= np.percentile(local, cfg.low_percentile)
+        is_strong |= local >= np.percentile(local, cfg.high_percentile)
+    is_strong = is_strong[cand]
     pts, iy, ix, strength, mag = pts[cand], iy[cand], ix[cand], strength[cand], mag[cand]
     labels = _link(iy, ix, nx, ny, np.sign(strength), (h, w),
                    np.cos(np.radians(cfg.link_angle_deg)))
     # hysteresis: a component needs at least one strong point
     strong = np.zeros(labels.max() + 1, bool)
-    strong[labels[mag >= high]] = True
+    strong[labels[is_strong]] = True
     keep = strong[labels]
     segs = _segments(pts[keep], strength[keep], sig[iy[keep], ix[keep]], strength[keep],
                      labels[keep], cfg)

@@ -88,6 +88,38 @@ def test_photo_without_wire_gives_none(sky_photo) -> None:
     assert int(found.strength_map().max()) == 0
 
 
+@pytest.mark.parametrize("seed", [3, 4])
+def test_faint_wire_over_quiet_ground_beside_busy_ground(seed: int) -> None:
+    """A faint bright wire over a quiet lawn while the other half of the photo is busy
+    (gravel, canopy: strong fine texture). The busy half owns the photo's top response
+    percentiles, so on the raw response the wire is never a strong point; against its own
+    neighbourhood (RidgeConfig.noise_norm) it is. TTPLA 06_5355's sunlit wires over grass
+    beside a road were this case."""
+    from process.segment_ridge import RidgeConfig
+
+    h, w = 500, 900
+    rng = np.random.default_rng(seed)
+    tex = cv2.GaussianBlur(rng.normal(0, 1, (h, w)).astype(np.float32), (0, 0), 1.2)
+    tex /= tex.std()
+    img = np.full((h, w), 90.0, np.float32)
+    img[: h // 2] += 25 * tex[: h // 2]  # busy
+    img[h // 2:] += 3 * tex[h // 2:]  # quiet
+    xs = np.arange(w)
+    rows = np.round(320 + 0.08 * xs).astype(int)
+    img[rows, xs] += 30  # a 2 px wire, 30 grey levels over the lawn
+    img[rows + 1, xs] += 30
+    img = np.clip(cv2.GaussianBlur(img, (0, 0), 0.7), 0, 255).astype(np.uint8)
+
+    def on_wire(cfg: RidgeConfig) -> list[float]:
+        found = segment(img, SegmentConfig(ridge=cfg)).wires
+        return [float(np.mean(np.abs(wi.points_px[:, 1] - (320.5 + 0.08 * wi.points_px[:, 0]))
+                               < 2.0)) * wi.length_px / w for wi in found]
+
+    assert on_wire(RidgeConfig(noise_norm=False, classify=False, min_confidence=0.0)) == []
+    hits = on_wire(RidgeConfig())  # shipped: local normalisation and the classifier
+    assert len(hits) == 1 and hits[0] > 0.95, hits  # measured 1.0 of 900 px, p 0.89
+
+
 def test_real_pldm_photos_match_their_ground_truth() -> None:
     """Ten PLDM photos (every fifth) as `wirescan segment` reports them (confidence >= 0.5).
 
