@@ -9,16 +9,26 @@ import json
 import cv2
 import numpy as np
 import pytest
+from conftest import DRONE3_SCENE, SHARED_RUN_TIMEOUT_S, ProcessedRun
+from PIL import Image
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from PIL import Image
-
-from capture.flightlog import Calibration, CameraMount, CaptureRecord, FlightLog, \
-    FlightLogWriter, Origin
+from capture.flightlog import (
+    Calibration,
+    CameraMount,
+    CaptureRecord,
+    FlightLog,
+    FlightLogWriter,
+    Origin,
+)
 from capture.geo import EnuFrame
-from capture.rotations import R_BODY_CAMERA_FORWARD, axis_angle_matrix, matrix_to_quat, \
-    quat_to_matrix
+from capture.rotations import (
+    R_BODY_CAMERA_FORWARD,
+    axis_angle_matrix,
+    matrix_to_quat,
+    quat_to_matrix,
+)
 from process.importer.dji_xmp import parse_dji_xmp
 from process.importer.exif import read_photo_meta
 from process.importer.export import export_photos
@@ -26,7 +36,6 @@ from process.importer.to_flightlog import ImportOptions, import_photos
 from process.outputs import reconstruction_json
 from process.reconstruct import reconstruct
 from sim.scene import load_scene
-from sim.world_flight import simulate_world_flight
 
 
 def _sampled(points: np.ndarray, step_m: float = 0.02) -> np.ndarray:
@@ -97,14 +106,16 @@ def test_export_writes_what_the_import_reads(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(2400)  # a simulation and two full process runs
-def test_exported_photos_process_to_the_same_wires(tmp_path):
-    """drone-3wire processed from its log and from its photos exported and imported back:
-    every wire within 0.02 m of its twin (measured: 1.5-2.2 mm median, the same sags to
-    0.1 mm; 13 min on 2 busy cores)."""
-    scene = load_scene("drone-3wire")
-    log_path, _ = simulate_world_flight(scene, tmp_path / "sim", progress=lambda t: None)
-    a = reconstruction_json(reconstruct(log_path, tmp_path / "work_a", progress=lambda t: None))
+@pytest.mark.timeout(SHARED_RUN_TIMEOUT_S)  # the shared run, then one more full process
+def test_exported_photos_process_to_the_same_wires(drone3_processed: ProcessedRun, tmp_path):
+    """drone-3wire processed from its log (the suite's shared run, conftest.drone3_processed)
+    and from its photos exported and imported back: every wire within 0.02 m of its twin
+    (measured: 1.5-2.2 mm median, the same sags to 0.1 mm). Tried small (1.1 MP, 7 photos,
+    conftest.small_drone3) to save time, the twins came out 18-19 mm apart (sags within
+    0.3 mm, one run): too close to the bound, so the full-size run is shared instead."""
+    scene = load_scene(DRONE3_SCENE)
+    log_path = drone3_processed.log
+    a = drone3_processed.data
     export_photos(log_path, tmp_path / "photos")
     toml = tmp_path / "camera.toml"
     toml.write_text(f"[prior]\nattitude_sigma_deg = {scene.priors.attitude_sigma_deg}\n")
