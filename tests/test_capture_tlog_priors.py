@@ -32,8 +32,13 @@ from sim.replay import recorded_messages
 
 MOUNT = CameraMount((0.5, 0.5, 0.5, 0.5))  # forward camera, no lever arm
 # The part of the flight where the aircraft moves: take-off roll at ~575 s of boot time,
-# then a climb to ~100 m at 18-28 m/s until the log ends at 659 s.
-FLIGHT_BOOT_S = (566.0, 659.5)
+# then a climb to ~100 m at 18-28 m/s until the log ends at 659 s. Played: 40 s of it, the
+# take-off's acceleration (0.5 m/s at 587 s, 16.5 at 598) and the climb at 16-28 m/s, with
+# a photo every 0.2 s (5 Hz: the GLOBAL_POSITION_INT fixes come at ~2 Hz, so most priors
+# are extrapolated or interpolated between fixes). The whole 93 s of flight at 2 Hz took
+# 97 s of the suite for the same checks on ~180 priors.
+FLIGHT_BOOT_S = (586.0, 626.0)
+PHOTO_INTERVAL_S = 0.2
 
 
 def boot_timed(tlog: Path) -> list[tuple[float, bytes, object]]:
@@ -117,7 +122,7 @@ def test_tlog_at_flight_speed_priors_within_3_sigma(tmp_path: Path) -> None:
     clock = SystemClock()
     link = VehicleLink(f"udpin:127.0.0.1:{port}", clock=clock).start()
     session = CaptureSession(link, PatternCamera({"width": 160, "height": 120}, clock),
-                             tmp_path, clock=clock, trigger=Trigger("interval", 0.5),
+                             tmp_path, clock=clock, trigger=Trigger("interval", PHOTO_INTERVAL_S),
                              mount=MOUNT, min_free_bytes=0)
     player = FlightSpeedPlayer(messages, f"udpout:127.0.0.1:{port}", *FLIGHT_BOOT_S)
     player.start()
