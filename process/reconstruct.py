@@ -318,15 +318,19 @@ def _drop_non_parallel(problem: Problem, assoc: Association, points_enu, cfg: Pr
         return
     fits = []
     for t in problem.tracks:
-        single, sol = _fit_alone(problem, t, cfg)
-        stray = 0
-        for _ in range(3):  # the worst first: the fit that judges the others improves
-            bad = _stray_curves(t, sol, cfg)
-            if not bad:
-                break
-            t.curves = [c for i, c in enumerate(t.curves) if i not in bad]
-            stray += len(bad)
+        try:
             single, sol = _fit_alone(problem, t, cfg)
+            stray = 0
+            for _ in range(3):  # the worst first: the fit that judges the others improves
+                bad = _stray_curves(t, sol, cfg)
+                if not bad:
+                    break
+                t.curves = [c for i, c in enumerate(t.curves) if i not in bad]
+                stray += len(bad)
+                single, sol = _fit_alone(problem, t, cfg)
+        except ValueError:  # the fit ran off to infinity (lund's building edges): no catenary
+            fits.append((np.nan, np.nan, None))
+            continue
         if stray:
             warnings.append(f"{stray} curve(s) taken for one wire lie off it (clutter next "
                             f"to the wire?); left out of it")
@@ -334,7 +338,7 @@ def _drop_non_parallel(problem: Problem, assoc: Association, points_enu, cfg: Pr
         fits.append((sol.state.phi, wr.residual_px, height_above_ground(wr.points_enu,
                                                                         points_enu)))
     phis = np.array([f[0] for f in fits])
-    med = float(np.median(phis))
+    med = float(np.nanmedian(phis)) if np.isfinite(phis).any() else 0.0
     keep = []
     for t, (phi, res_px, h) in zip(problem.tracks, fits):
         off = abs(np.degrees(np.angle(np.exp(1j * (phi - med)))))

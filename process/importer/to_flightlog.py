@@ -63,12 +63,16 @@ class _Photo:
 
 
 def collect_photos(inputs: list[Path]) -> list[Path]:
-    """The photo files named, and the JPEG/PNG files directly inside named folders."""
+    """The photo files named, and the JPEG/PNG files directly inside named folders (or in
+    their `images/` when they hold none themselves: a photogrammetry project folder)."""
     paths: list[Path] = []
     for p in inputs:
         if p.is_dir():
             found = sorted(q for q in p.iterdir() if q.suffix.lower() in PHOTO_SUFFIXES
                            and q.is_file())
+            if not found and (p / "images").is_dir():  # OpenSfM's and ODM's project folder
+                found = sorted(q for q in (p / "images").iterdir()
+                               if q.suffix.lower() in PHOTO_SUFFIXES and q.is_file())
             if not found:
                 raise ImportInputError(f"{p}: no photos (.jpg, .jpeg, .png) in this folder")
             paths += found
