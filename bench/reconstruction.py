@@ -48,20 +48,27 @@ def main() -> None:
     ap.add_argument("--scenes", default=SCENES)
     ap.add_argument("--paper-evals", type=int, default=PaperConfig().max_evaluations)
     ap.add_argument("--paper-seconds", type=float, default=PaperConfig().max_seconds)
+    ap.add_argument("--cache", type=Path, default=None,
+                    help="keep the simulated logs in CACHE/SCENE (a second run measures "
+                    "the processing only; render 0 then)")
     args = ap.parse_args()
     acc, speed, solvers = [], [], []
     for name in args.scenes.split(","):
         with tempfile.TemporaryDirectory() as tmp:
             t = time.monotonic()
-            log, truth_path = simulate_world_flight(load_scene(name), Path(tmp),
-                                                    progress=lambda s: None)
+            sim_dir = args.cache / name if args.cache else Path(tmp)
+            if (sim_dir / "truth.json").exists():
+                log, truth_path = sim_dir / "flight.mcap", sim_dir / "truth.json"
+            else:
+                log, truth_path = simulate_world_flight(load_scene(name), sim_dir,
+                                                        progress=lambda s: None)
             t_sim = time.monotonic() - t
             try:
                 rec = reconstruct(log, Path(tmp) / "work", progress=lambda s: None)
             except ProcessError as exc:
                 acc.append(f"{name:18s} failed: {exc}")
                 continue
-            except Exception as exc:  # a bug: say which scene, go on with the others
+            except Exception as exc:  # noqa: BLE001 -- a bug: say which scene, go on with the others
                 acc.append(f"{name:18s} crashed: {type(exc).__name__}: {exc}")
                 continue
             data = reconstruction_json(rec)

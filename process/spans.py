@@ -112,6 +112,9 @@ def open_client(workers: int, scheduler: str | None):
     except ImportError:
         raise SpanError("--spans needs dask.distributed: pip install 'wirescan[process]'"
                         ) from None
+    # the scheduler and the nannies run in this process: their INFO lines are not the
+    # user's business (the span jobs' progress comes through TOPIC)
+    logging.getLogger("distributed").setLevel(logging.WARNING)
     if scheduler:
         try:
             return Client(scheduler, timeout="20s"), None
