@@ -25,7 +25,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .camera_model import CameraModel, Pose
-from .problem import Curve, State, cast
+from .problem import Curve, State
 from .wires2d import Wires2D
 
 
@@ -190,31 +190,27 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
     cam_of = {s: i for i, s in enumerate(seqs)}
     base = float(np.mean(state.c @ state.normal))
     far = max(4.0 * reference_distance(pose_list, points_enu), 4.0 * cfg.sweep_near_m)
-    dists = np.geomspace(cfg.sweep_near_m, far, cfg.sweep_steps)
+    dists = sweep_offsets(state.c @ state.normal - base, cfg.sweep_near_m, far,
+                          cfg.sweep_steps)
     tol = cfg.agree_px * max(1.0, camera.width / 2400.0) + pose_doubt_px
 
     # cast every curve on every plane of the sweep
-    cast_sz: list[list[np.ndarray | None]] = []
-    scale = []  # px per metre per curve and plane
-    for cv in curves:
-        row, sc = [], []
-        for d in dists:
-            state.offsets = np.array([base + d])
-            sz, valid, delta = cast(state, cam_of[cv.seq], cv.rays, 0)
-            row.append(sz[valid] if valid.sum() >= 2 else None)
-            sc.append(camera.focal_px / max(delta, 1e-6))
-        cast_sz.append(row)
-        scale.append(sc)
+    rays = [_WorldRays(state, cam_of[cv.seq], cv.rays) for cv in curves]
+    # a flight that crosses the planes looks along them: its rays graze them
+    grazing = bool(dists[0] < 0)
+    cast_all = [[r.on(base + d, camera.focal_px, grazing) for d in dists] for r in rays]
+    cast_sz = [[None if cc is None else cc.sz for cc in row] for row in cast_all]
     trees = _LazyTrees(cast_sz)
 
-    cost, evaluated = _sweep_costs(curves, cast_sz, trees, np.asarray(scale), tol, cfg)
+    cost, evaluated = _sweep_costs(curves, cast_all, trees, tol, cfg)
     # the sweep's planes lie ~10 % of the depth apart: a pair of one wire seen over a long
     # baseline agrees only near its own plane and scores several px on the planes either
     # side of it, while two different wires seen from neighbouring photos can agree on some
     # plane within a px (random-5: true pairs 3.1 px on the sweep, pairs of two wires
     # crossing in the image 1.1 px). Each pair that could be grouped gets its agreement
     # between the sweep's planes, so the grouping takes the pairs in the order they agree.
-    best = _refined_best(curves, cost, base, dists, state, cam_of, camera, cfg, 2.0 * tol)
+    best = _refined_best(curves, cost, base, dists, rays, camera, cfg, 2.0 * tol,
+                         grazing)
 
     groups = _reassign(curves, _group(curves, cost, cast_sz, tol, best), best, cost,
                        cast_sz, tol, cfg)
@@ -257,22 +253,26 @@ class _LazyTrees:
         return self.built[ik]
 
 
-def _sweep_costs(curves: list[Curve], cast_sz, trees: _LazyTrees, scale: np.ndarray,
-                 tol: float, cfg: AssociationConfig) -> tuple[np.ndarray, int]:
+def _sweep_costs(curves: list[Curve], cast_all, trees: _LazyTrees, tol: float,
+                 cfg: AssociationConfig) -> tuple[np.ndarray, int]:
     """Every pair's agreement (px) on every plane of the sweep, and how many (pair, plane)
     medians were measured. A pair is measured on a plane only where its two cast curves
     could agree there: they overlap along the wire by ``min_overlap`` (else inf, as the
-    median would be), and their heights on the plane come within ``2 tol`` (the loosest
-    test any agreement meets: ``_compatible``'s worst pair); else the gap between their
-    heights, a lower bound of the median that fails every test as the median would. So a
-    curve is measured only against the curves its photos share a view of, at the depths
-    where they share it: on a pass the work grows with the photos, not their square."""
-    n, K = len(curves), len(scale[0]) if len(scale) else 0
+    median would be), and the gap between their heights on the plane is, in px, within
+    ``2 tol`` (the loosest test any agreement meets: ``_compatible``'s worst pair); else
+    that gap in px (``_Cast.px_per_m_min``), a lower bound of the median that fails every
+    test as the median would. So a curve is measured only against the curves its photos
+    share a view of, at the depths where they share it: on a pass the work grows with the
+    photos, not their square."""
+    n, K = len(curves), len(cast_all[0]) if cast_all else 0
     box = np.full((n, K, 4), np.nan)  # s_min, s_max, z_min, z_max per curve and plane
-    for i, row in enumerate(cast_sz):
-        for k, sz in enumerate(row):
-            if sz is not None:
-                box[i, k] = (sz[:, 0].min(), sz[:, 0].max(), sz[:, 1].min(), sz[:, 1].max())
+    kmin = np.zeros((n, K))
+    for i, row in enumerate(cast_all):
+        for k, cc in enumerate(row):
+            if cc is not None:
+                box[i, k] = (cc.sz[:, 0].min(), cc.sz[:, 0].max(), cc.sz[:, 1].min(),
+                             cc.sz[:, 1].max())
+                kmin[i, k] = cc.px_per_m_min
     seq = np.array([cv.seq for cv in curves])
     cost = np.full((n, n, K), np.inf)
     evaluated = 0
@@ -289,77 +289,142 @@ def _sweep_costs(curves: list[Curve], cast_sz, trees: _LazyTrees, scale: np.ndar
             over = np.maximum(0.0, np.minimum(A[..., 1], B[..., 1])
                               - np.maximum(A[..., 0], B[..., 0])) / shorter
             gap_m = np.maximum(0.0, np.maximum(B[..., 2] - A[..., 3], A[..., 2] - B[..., 3]))
-            gap_px = gap_m * 0.5 * (scale[a][None] + scale[bs])
+            gap_px = gap_m * np.minimum(kmin[a][None], kmin[bs])
             overlaps = over >= need  # False where either curve misses the plane (nan)
             far = overlaps & (gap_px > 2.0 * tol)
             bi, ki = np.nonzero(far)
             cost[a, bs[bi], ki] = cost[bs[bi], a, ki] = gap_px[bi, ki]
             for j, k in zip(*np.nonzero(overlaps & ~far)):
                 b = int(bs[j])
-                c = _pair_cost(cast_sz[a][k], trees[b, k], cast_sz[b][k], trees[a, k], cfg,
-                               overlap_checked=True)
+                cost[a, b, k] = cost[b, a, k] = _pair_cost(
+                    cast_all[a][k], trees[b, k], cast_all[b][k], trees[a, k], cfg,
+                    overlap_checked=True)
                 evaluated += 1
-                if np.isfinite(c):
-                    cost[a, b, k] = cost[b, a, k] = c * 0.5 * (scale[a][k] + scale[b][k])
     return cost, evaluated
 
 
-def _pair_cost(sz_a, tree_b, sz_b, tree_a, cfg: AssociationConfig,
+class _Cast:
+    """A curve's rays on one plane: in-plane points (s, z) in m, and what turns an in-plane
+    displacement into px in its photo."""
+
+    def __init__(self, sz: np.ndarray, unit_rays: np.ndarray, px_per_m: np.ndarray,
+                 along: np.ndarray, at_depth_px_per_m: float | None = None) -> None:
+        self.sz, self.u, self.k, self.along = sz, unit_rays, px_per_m, along
+        # a pass (the cameras on one side of the planes): px per m at the plane's distance,
+        # as every threshold here was measured with (drone-3wire, handheld-6wire, random-5)
+        self.at_depth = at_depth_px_per_m
+        if at_depth_px_per_m is not None:
+            self.px_per_m_min = at_depth_px_per_m
+            return
+        # the fewest px a height difference of 1 m on the plane can make, whatever the
+        # difference along the wire: the in-plane up direction's component normal to the
+        # plane spanned by the ray and the wire's direction
+        m = np.cross(along, unit_rays)
+        m_len = np.linalg.norm(m, axis=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            w = np.where(m_len > 1e-9, np.abs(m[:, 2]) / m_len, 0.0) * px_per_m
+        self.px_per_m_min = float(w.min()) if len(w) else 0.0
+
+    def px(self, idx: np.ndarray, d_sz: np.ndarray) -> np.ndarray:
+        """px in this curve's photo of in-plane displacements ``d_sz`` at points ``idx``:
+        the displacement's part across each ray over its range (the rays of a flight
+        that looks along the wires graze the planes: one px there spans metres along the
+        ray, and the old px-per-metre at the plane's distance counted each of them)."""
+        v = d_sz[:, :1] * self.along[None] + d_sz[:, 1:] * np.array([0.0, 0.0, 1.0])[None]
+        u = self.u[idx]
+        dot = np.einsum("ij,ij->i", v, u)
+        perp = np.sqrt(np.maximum(np.einsum("ij,ij->i", v, v) - dot * dot, 0.0))
+        return self.k[idx] * perp
+
+
+class _WorldRays:
+    """One curve's rays in the world, cast on any plane of the common normal."""
+
+    def __init__(self, state: State, cam: int, rays: np.ndarray) -> None:
+        self.d = rays @ state.R[cam].T
+        self.d_len = np.linalg.norm(self.d, axis=1)
+        self.u = self.d / self.d_len[:, None]
+        self.dn = self.d @ state.normal
+        self.c = state.c[cam]
+        self.c_sz = np.array([self.c @ state.along, self.c[2]])
+        self.c_n = float(state.normal @ self.c)
+        self.along = state.along
+
+    def on(self, offset: float, focal_px: float, grazing: bool = False) -> _Cast | None:
+        """``grazing``: px from the displacement across each ray over its range (a flight
+        that crosses the planes); else px per m at the plane's distance (a pass)."""
+        delta = offset - self.c_n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = delta / self.dn
+        ok = np.isfinite(t) & (t > 0)
+        if ok.sum() < 2:
+            return None
+        t = t[ok]
+        d = self.d[ok]
+        sz = self.c_sz[None] + t[:, None] * np.column_stack([d @ self.along, d[:, 2]])
+        return _Cast(sz, self.u[ok], focal_px / (t * self.d_len[ok]), self.along,
+                     None if grazing else focal_px / max(abs(delta), 1e-6))
+
+
+def sweep_offsets(camera_offsets_m: np.ndarray, near_m: float, far_m: float, steps: int
+                  ) -> np.ndarray:
+    """Plane offsets (m, signed, from the cameras' mean offset along the normal) to sweep.
+
+    A pass looks one way across the line: ``steps`` planes from ``near_m`` to ``far_m``
+    ahead, geometrically spaced (each ~the same share of its depth). A flight whose cameras
+    straddle the planes by more than ``2 near_m`` (one that crosses the span: random-12,
+    -13 fly from one side of the line to the other looking along it, and the wires lie
+    between the first and the last camera, within a few metres of the cameras' mean)
+    gets the same sweep behind as well, and the gap between ``-near_m`` and ``near_m``
+    filled at the spacing the geometric sweep has at ``near_m``: the one-sided sweep never
+    put a plane where those wires are (0 of their wires grouped)."""
+    ahead = np.geomspace(near_m, far_m, steps)
+    if np.ptp(camera_offsets_m) <= 2.0 * near_m:
+        return ahead
+    step = near_m * (ahead[1] / ahead[0] - 1.0) if steps > 1 else near_m
+    k = max(1, int(np.ceil(near_m / step)))
+    middle = np.linspace(-near_m, near_m, 2 * k + 1)[1:-1]
+    middle = middle[np.abs(middle) > 1e-3 * near_m]  # a plane through the mean: no sign
+    return np.concatenate([-ahead[::-1], middle, ahead])
+
+
+def _pair_cost(ca: _Cast | None, tree_b, cb: _Cast | None, tree_a, cfg: AssociationConfig,
                overlap_checked: bool = False) -> float:
-    """Median distance (m) between two cast curves over the part where both exist."""
-    if sz_a is None or sz_b is None or (not overlap_checked and _overlap(sz_a, sz_b)
-                                        < max(cfg.min_overlap, 1e-12)):
+    """Median disagreement (px, each point in its own photo) between two cast curves over
+    the part where both exist."""
+    if ca is None or cb is None:
+        return np.inf
+    sz_a, sz_b = ca.sz, cb.sz
+    if not overlap_checked and _overlap(sz_a, sz_b) < max(cfg.min_overlap, 1e-12):
         return np.inf
     lo, hi = max(sz_a[:, 0].min(), sz_b[:, 0].min()), min(sz_a[:, 0].max(), sz_b[:, 0].max())
-    ina = sz_a[(sz_a[:, 0] >= lo) & (sz_a[:, 0] <= hi)]
-    inb = sz_b[(sz_b[:, 0] >= lo) & (sz_b[:, 0] <= hi)]
-    if len(ina) < 3 or len(inb) < 3:
+    ia = np.flatnonzero((sz_a[:, 0] >= lo) & (sz_a[:, 0] <= hi))
+    ib = np.flatnonzero((sz_b[:, 0] >= lo) & (sz_b[:, 0] <= hi))
+    if len(ia) < 3 or len(ib) < 3:
         return np.inf
-    da, _ = tree_b.query(ina)
-    db, _ = tree_a.query(inb)
-    return float(np.median(np.concatenate([da, db])))
+    da, na = tree_b.query(sz_a[ia])
+    db, nb = tree_a.query(sz_b[ib])
+    if ca.at_depth is not None and cb.at_depth is not None:
+        return float(np.median(np.concatenate([da, db]))) * 0.5 * (ca.at_depth + cb.at_depth)
+    return float(np.median(np.concatenate([ca.px(ia, sz_b[na] - sz_a[ia]),
+                                           cb.px(ib, sz_a[nb] - sz_b[ib])])))
 
 
 def _refined_best(curves: list[Curve], cost: np.ndarray, base: float, dists: np.ndarray,
-                  state: State, cam_of: dict[int, int], camera: CameraModel,
-                  cfg: AssociationConfig, limit_px: float) -> np.ndarray:
+                  rays: list[_WorldRays], camera: CameraModel, cfg: AssociationConfig,
+                  limit_px: float, grazing: bool = False) -> np.ndarray:
     """Each pair's best agreement (px) over every plane, not only the sweep's: for the
     pairs under ``limit_px`` on the sweep, a golden-section search over the depth between
     the sweep planes either side of their best one."""
     best = cost.min(axis=2)
-    lines: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, float]] = {}
-
-    def line(i: int):
-        # a ray's point on the plane at distance d from the camera: c + d * (ray / (ray . n))
-        if i not in lines:
-            cam = cam_of[curves[i].seq]
-            d_world = curves[i].rays @ state.R[cam].T
-            with np.errstate(divide="ignore", invalid="ignore"):
-                dirn = d_world / (d_world @ state.normal)[:, None]
-            dirn = np.where(np.isfinite(dirn), dirn, 0.0)
-            ok = d_world @ state.normal > 0  # these meet planes ahead, the others behind
-            c = state.c[cam]
-            lines[i] = (np.array([c @ state.along, c[2]]),
-                        np.column_stack([dirn @ state.along, dirn[:, 2]]), ok,
-                        float(state.normal @ c))
-        return lines[i]
-
-    def at(i: int, offset: float) -> tuple[np.ndarray | None, float]:
-        c_sz, v, toward, n_c = line(i)
-        d = offset - n_c
-        ok = toward if d > 0 else ~toward  # the rays that meet the plane in front
-        if abs(d) < 1e-6 or ok.sum() < 2:
-            return None, d
-        return c_sz + d * v[ok], abs(d)
 
     def pair(a: int, b: int, side: float, log_d: float) -> float:
         offset = base + side * float(np.exp(log_d))
-        sa, da = at(a, offset)
-        sb, db = at(b, offset)
-        if sa is None or sb is None:
+        ca = rays[a].on(offset, camera.focal_px, grazing)
+        cb = rays[b].on(offset, camera.focal_px, grazing)
+        if ca is None or cb is None:
             return np.inf
-        c = _pair_cost(sa, cKDTree(sb), sb, cKDTree(sa), cfg)
-        return c * 0.5 * camera.focal_px * (1.0 / da + 1.0 / db)
+        return _pair_cost(ca, cKDTree(cb.sz), cb, cKDTree(ca.sz), cfg)
 
     gold = 0.5 * (np.sqrt(5.0) - 1.0)
     log_dists = np.log(np.abs(dists))
@@ -439,7 +504,7 @@ def _reassign(curves: list[Curve], groups: list[list[int]], best: np.ndarray,
 
     def fits(i: int, g: list[int]) -> bool:
         return all(curves[j].seq != curves[i].seq
-                   or _overlap(cast_sz[i][mid], cast_sz[j][mid]) <= 0.1 for j in g if j != i)
+                   or _side_by_side(cast_sz, i, j, mid) <= 0.1 for j in g if j != i)
 
     for _ in range(rounds):
         moved = False
@@ -469,7 +534,7 @@ def _compatible(G: list[int], curves, cost, cast_sz, tol, mid) -> bool:
     for i, a in enumerate(G):
         for b in G[i + 1:]:
             if curves[a].seq == curves[b].seq:
-                if _overlap(cast_sz[a][mid], cast_sz[b][mid]) > 0.1:
+                if _side_by_side(cast_sz, a, b, mid) > 0.1:
                     return False  # one photo, two curves side by side: two wires
             elif np.isfinite(cost[a, b]).any():
                 pairs.append(cost[a, b])
@@ -482,6 +547,17 @@ def _compatible(G: list[int], curves, cost, cast_sz, tol, mid) -> bool:
     return bool(ok.any())
 
 
+def _side_by_side(cast_sz, a: int, b: int, mid: int) -> float:
+    """Overlap along the wire of two curves of one photo: on the sweep's middle plane, or
+    where both meet a plane (a two-sided sweep's middle plane may lie behind the camera)."""
+    if cast_sz[a][mid] is not None and cast_sz[b][mid] is not None:
+        return _overlap(cast_sz[a][mid], cast_sz[b][mid])
+    for sa, sb in zip(cast_sz[a], cast_sz[b]):
+        if sa is not None and sb is not None:
+            return _overlap(sa, sb)
+    return 0.0
+
+
 def _overlap(sz_a, sz_b) -> float:
     if sz_a is None or sz_b is None:
         return 0.0
@@ -491,16 +567,21 @@ def _overlap(sz_a, sz_b) -> float:
 
 
 def _refine_min(x: np.ndarray, y: np.ndarray) -> float:
-    """The minimum of a sampled profile, refined by a parabola through its neighbours."""
+    """The minimum of a sampled profile (``x`` signed offsets), refined by a parabola
+    through its neighbours in log |x| (in x where the neighbours change sign)."""
     finite = np.isfinite(y)
     if not finite.any():
         return float(np.median(x))
     k = int(np.nanargmin(np.where(finite, y, np.nan)))
     if 0 < k < len(x) - 1 and np.all(np.isfinite(y[k - 1:k + 2])):
-        lx = np.log(x[k - 1:k + 2])
+        xs = x[k - 1:k + 2]
+        one_side = bool(np.all(np.sign(xs) == np.sign(xs[1])))
+        sgn = float(np.sign(xs[1]))
+        lx = np.log(np.abs(xs)) if one_side else xs
         c = np.polyfit(lx, y[k - 1:k + 2], 2)
         if c[0] > 0:
-            return float(np.exp(np.clip(-c[1] / (2 * c[0]), lx[0], lx[2])))
+            u = float(np.clip(-c[1] / (2 * c[0]), lx.min(), lx.max()))
+            return sgn * float(np.exp(u)) if one_side else u
     return float(x[k])
 
 

@@ -132,3 +132,52 @@ def test_a_flight_across_the_span_gets_planes_across_the_wires() -> None:
     normal = np.array([np.cos(a.phi), np.sin(a.phi)])
     off = np.degrees(np.arcsin(abs(normal @ run) / np.linalg.norm(run)))
     assert off < 1.0
+
+
+def test_a_crossing_flight_sweeps_both_sides_of_its_cameras() -> None:
+    """A flight that crosses the span has cameras on both sides of the wires' planes: the
+    sweep must hold planes behind, between and ahead (the old sweep: ahead only, from
+    2 m, where random-12's wires, 1 m and 8 m off the cameras' mean, never were)."""
+    from process.associate import sweep_offsets
+
+    one_side = sweep_offsets(np.array([-0.4, 0.0, 0.5]), 2.0, 120.0, 48)
+    assert len(one_side) == 48 and one_side.min() == pytest.approx(2.0)
+    both = sweep_offsets(np.linspace(-24.0, 24.0, 8), 2.0, 120.0, 48)
+    assert both.min() == pytest.approx(-120.0) and both.max() == pytest.approx(120.0)
+    assert np.all(np.diff(both) > 0)
+    gaps = np.diff(both)
+    inner = np.abs(both[:-1]) < 2.0
+    near_step = one_side[1] - one_side[0]  # 0.18 m
+    # filled at the near planes' spacing (twice it across the mean, where no plane is)
+    assert gaps[inner].max() <= 2.0 * near_step + 1e-9
+
+
+def test_a_flight_across_the_span_groups_its_wires() -> None:
+    """random-12 (8 photos crossing the span, looking along 2 wires): the one-sided sweep
+    and px measured at the plane's distance (the rays graze the planes: one px spans metres
+    along them) grouped neither wire over 3 photos."""
+    cam, poses, segs, truth_of, _ = random_photos(12, 1.0)
+    a = associate(sample_curves(segs, cam, AssociationConfig()), poses, cam, None)
+    photos_of: dict[int, int] = {}
+    for g in a.groups:
+        labels = [truth_of[(c.seq, c.wire2d_id)] for c in g]
+        major = max(set(labels), key=labels.count)
+        photos_of[major] = max(photos_of.get(major, 0),
+                               len({c.seq for c, lab in zip(g, labels) if lab == major}))
+    assert sorted(photos_of) == [0, 1] and min(photos_of.values()) >= 3, photos_of
+
+
+def test_pairs_are_measured_only_where_their_photos_share_a_view() -> None:
+    """random-5 (24 photos along a 277 m pass): a curve meets the curves of far photos on
+    no plane; those pairs are settled by their extents, not measured (the old sweep
+    measured every pair on every plane: curves^2 x 48). The groups are what measuring
+    every pair gives (checked when this was written: identical on random-3 and -12)."""
+    cam, poses, segs, _, _ = random_photos(5, 1.0)
+    curves = sample_curves(segs, cam, AssociationConfig())
+    a = associate(curves, poses, cam, None)
+    assert 0 < a.pairs_measured < 0.4 * a.pairs_possible, (a.pairs_measured,
+                                                           a.pairs_possible)
+    half = [c for c in curves if c.seq < 12]
+    b = associate(half, {s: p for s, p in poses.items() if s < 12}, cam, None)
+    # twice the photos along the pass: about twice the work, not four times
+    assert a.pairs_measured < 2.8 * b.pairs_measured, (a.pairs_measured, b.pairs_measured)
