@@ -216,25 +216,31 @@ def synthetic_gcps(truth: dict, world, n_control: int, n_check: int, sigma_px: f
     return "\n".join(lines) + "\n", surveyed
 
 
+GCP_SCENE_MEGAPIXELS = 1.1  # drone-noisy's 4.3 MP photos scaled down: 4x less work
+
+
 @pytest.mark.slow
-@pytest.mark.timeout(1800)  # a simulation and a full process: 6-7 min on 2 busy cores
+@pytest.mark.timeout(1800)  # a simulation and a full process
 def test_simulated_flight_with_7_m_bias_and_5_gcps(tmp_path):
-    """drone-noisy (standalone GNSS, 2 deg attitude) with every prior shifted a further
-    7 m: 5 control points (0.5 px clicks) bring the model onto the ground truth; the 3
-    check points end within 0.10 m (measured in two runs: 0.010-0.018 m, control residuals
-    2-13 mm). The wires (median) came out 0.06-0.10 m in one run and 0.16-0.24 m in the
-    next: drone-noisy's own run-to-run spread in the wire solve, not the GCPs'; they are
-    held to 0.5 m, a tenth of the 5 m the GCPs moved the model."""
+    """drone-noisy (standalone GNSS, 2 deg attitude) at 1.1 MP with every prior shifted a
+    further 7 m: 5 control points (0.5 px clicks) bring the model onto the ground truth; the
+    3 check points end within 0.10 m (measured at 1.1 MP: 0.012-0.045 m, control residuals
+    15-44 mm, 290 s at load 14 on 2 cores; at the full 4.3 MP in two runs: 0.010-0.018 m,
+    2-13 mm, 207 s near idle). The wires (median) came out 0.08 m at 1.1 MP, 0.06-0.10 m
+    and 0.16-0.24 m in two full-size runs: drone-noisy's own run-to-run spread in the wire
+    solve, not the GCPs'; they are held to 0.5 m, a tenth of the 5 m the GCPs moved the
+    model."""
     import json
 
+    from process.outputs import reconstruction_json
     from process.reconstruct import ProcessConfig, reconstruct
-    from sim.scene import load_scene
+    from sim.scene import cap_megapixels, load_scene
     from sim.score import score
     from sim.world import build_world
     from sim.world_flight import simulate_world_flight
-    from process.outputs import reconstruction_json
 
-    scene = load_scene("drone-noisy")
+    # the same field of view, the wires as many pixels wide (sim.scene.cap_megapixels)
+    scene = cap_megapixels(load_scene("drone-noisy"), GCP_SCENE_MEGAPIXELS, keep_wire_px=True)
     log, truth_path = simulate_world_flight(scene, tmp_path / "sim", progress=lambda t: None)
     truth = json.loads(truth_path.read_text())
     bias = np.array([6.0, -3.0, 2.0]) * 7.0 / np.linalg.norm([6.0, -3.0, 2.0])
