@@ -255,15 +255,22 @@ def extract(db: Path, images: Path, names: list[str], cal: Calibration, cfg: Sfm
     tracker.note = f"SIFT at {size} px" + (" (doubled)" if octave < 0 else "")
     tracker.emit(force=True)
     batch = max(1, cfg.num_threads)
+    # the photos enter the database first, one camera, in name order: extraction on two
+    # threads numbered them as they finished (drone-3wire: ids 2,1,3,4 in one run and
+    # 2,1,4,3 in the next), and COLMAP's choices follow the ids -- another model each run
+    names = sorted(names)
+    with pycolmap.Database.open(str(db)):  # created empty: import_images needs the file
+        pass
+    pycolmap.import_images(str(db), str(images), camera_mode=pycolmap.CameraMode.SINGLE,
+                           image_names=names, options=reader)
+    with pycolmap.Database.open(str(db)) as d:
+        reader.existing_camera_id = d.read_all_cameras()[0].camera_id
     with tracker.heartbeat():
         for i in range(0, len(names), batch):
             pycolmap.extract_features(str(db), str(images), image_names=names[i:i + batch],
                                       camera_mode=pycolmap.CameraMode.SINGLE,
                                       reader_options=reader, extraction_options=extraction,
                                       device=pycolmap.Device.cpu)
-            if i == 0:  # the later calls add their photos to the first call's camera
-                with pycolmap.Database.open(str(db)) as d:
-                    reader.existing_camera_id = d.read_all_cameras()[0].camera_id
             tracker.advance(len(names[i:i + batch]))
 
 
