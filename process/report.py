@@ -368,6 +368,35 @@ def _sfm_html(sfm: dict | None, ran: bool = False) -> str:
                               "<p>No photo was left out.</p>"))
 
 
+def _gcp_html(gcp: dict | None) -> str:
+    """Each ground control point's residual (control) or error (check) with the refined
+    cameras, metres east/north/up, and the similarity that brought the model onto them."""
+    if not gcp:
+        return ""
+    rows = "".join(
+        f"<tr><td>{_e(r['name'])}</td><td>{'check' if r['check'] else 'control'}</td>"
+        f"<td>{r['photos']}</td>"
+        + ("<td colspan=4>not triangulated</td>" if r["error_m"] is None else
+           f"<td>{r['error_m']:.3f}</td>"
+           + "".join(f"<td>{v:+.3f}</td>" for v in r["error_enu_m"]))
+        + "</tr>" for r in gcp.get("points", []))
+    t = gcp.get("transform") or {}
+
+    def rms(v):
+        return "-" if v is None else f"{v:.3f} m"
+
+    return ("<h2>Ground control points</h2><table><tr><th>point</th><th>kind</th>"
+            "<th>photos</th><th>|error| (m)</th><th>e (m)</th><th>n (m)</th><th>u (m)</th>"
+            f"</tr>{rows}</table><p>Control points: {gcp.get('control_points', 0)}, residual "
+            f"rms {rms(gcp.get('control_rms_m'))}; check points (measured, not fitted): "
+            f"{gcp.get('check_points', 0)}, rms {rms(gcp.get('check_rms_m'))}, worst "
+            f"{rms(gcp.get('check_max_m'))}."
+            + (f" The model was moved onto them by a similarity: scale {t['scale']:.5f}, "
+               f"rotation {t['rotation_deg']:.3f}°, shift "
+               f"{', '.join(f'{v:+.2f}' for v in t['translation_m'])} m (e, n, u)."
+               if t else "") + "</p>")
+
+
 def _stages_html(seconds: dict, failed: bool) -> str:
     rows = []
     reached = True
@@ -489,6 +518,7 @@ def write_report(out: Path, rec, reconstruction: dict, assessment=None,
     body = (_header(rec.log_path, rec.photos_total, status, n_ok > 0) + where
             + "<h2>Stages</h2>" + _stages_html(sec, False)
             + "<h2>Structure from Motion</h2>" + _sfm_html(sfm, "sfm" in sec)
+            + _gcp_html(m.get("gcp"))
             + "<h2>Wires</h2>" + _wires_html(data)
             + "<h2>Warnings</h2>" + _warnings_html(data["warnings"])
             + "<h2>Views</h2>" + _views(rec, a)
