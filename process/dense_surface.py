@@ -165,6 +165,25 @@ def corridor_samples(wires: list[np.ndarray], ground: np.ndarray) -> np.ndarray:
     return np.asarray(out, float).reshape(-1, 3)
 
 
+def corridor_box(wires: list[np.ndarray], samples: np.ndarray) -> np.ndarray:
+    """The corners of the corridor the points are kept in, every wire metre: CORRIDOR_M
+    to either side, at the wire's height and at the ground under it (``samples``)."""
+    from scipy.spatial import cKDTree
+
+    w = np.vstack([np.asarray(x, float) for x in wires])
+    if not len(samples):
+        return np.zeros((0, 3))
+    top = w[cKDTree(w[:, :2]).query(samples[:, :2])[1]]
+    d = np.gradient(top[:, :2], axis=0)
+    n = np.column_stack([-d[:, 1], d[:, 0]])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
+    out = []
+    for side in (-1.0, 1.0):
+        xy = samples[:, :2] + side * CORRIDOR_M * n
+        out += [np.column_stack([xy, top[:, 2]]), np.column_stack([xy, samples[:, 2]])]
+    return np.vstack(out)
+
+
 def _visible(samples: np.ndarray, R: np.ndarray, c: np.ndarray, K: np.ndarray,
              size: tuple[int, int]) -> np.ndarray:
     pc = (samples - c) @ R
@@ -238,13 +257,12 @@ def dense_surface(rec, max_pairs: int = MAX_PAIRS) -> DenseSurface:
     Rw = {s: st.R[prob.cam_index[s]] for s in seqs}  # camera -> enu
     cw = {s: st.c[prob.cam_index[s]] for s in seqs}
     sfm = rec.sfm_points if rec.sfm_points is not None else np.zeros((0, 3))
-    sfm_under = sfm[_corridor(sfm, wires)]
     samples = corridor_samples(wires, sfm)
     pairs = choose_pairs(seqs, Rw, cw, K, size, samples, max_pairs)
     wanted = {s for p in pairs for s in p}
     images = {p.seq: p.decode() for p in FlightLog.open(rec.log_path).iter_photos()
               if p.seq in wanted}
-    wire_pts = np.vstack(wires) if wires else np.zeros((0, 3))
+    box = corridor_box(wires, samples)
     out, out_seqs, out_sig, skipped = [], [], [], []
     for a, b in pairs:
         rect = _rectify(a, b, Rw, cw, K, D, size)
@@ -252,21 +270,23 @@ def dense_surface(rec, max_pairs: int = MAX_PAIRS) -> DenseSurface:
             skipped.append(f"photos {a}/{b}: their baseline runs along the image's height")
             continue
         a, b, r1, r2, P1, P2, Q, base = rect
-        under = sfm_under[_visible(sfm_under, Rw[a], cw[a], K, size)]
-        near = np.vstack([under, wire_pts[_visible(wire_pts, Rw[a], cw[a], K, size)]])
-        depth_far = (under - cw[a]) @ Rw[a][:, 2]
-        depth_near = (near - cw[a]) @ Rw[a][:, 2]
-        depth_far, depth_near = depth_far[depth_far > 0], depth_near[depth_near > 0]
-        if len(depth_far) < 10:
-            skipped.append(f"photos {a}/{b}: too few SfM points under the wires to bound "
-                           f"the depth")
+        corners = box[_visible(box, Rw[a], cw[a], K, size)]
+        depth = (corners - cw[a]) @ Rw[a][:, 2]
+        depth = depth[depth > 0]
+        if len(depth) < 10:
+            skipped.append(f"photos {a}/{b}: the corridor under the wires is out of view")
             continue
-        # nearest: the SfM points under the wires (-30 %), or a surface up to the corridor's
-        # half-width nearer than the wires (the wire points in view, their 5th percentile)
-        nearest = min(np.percentile(depth_far, 1) * (1 - DEPTH_MARGIN),
-                      np.percentile(depth_near, 5) - CORRIDOR_M)
-        nearest = max(nearest, 0.5 * np.percentile(depth_far, 1))
-        farthest = np.percentile(depth_far, 99) * (1 + DEPTH_MARGIN)
+        # the corridor's volume in view (its nearest corner at the wires' height -30 %, its
+        # farthest on the ground +30 %), within the depths this pair measures: nearer
+        # than B / MAX_BASE_RATIO the views differ too much, beyond Z_far = sqrt(B f
+        # sigma_Z / sigma_d) its depth sigma exceeds TARGET_SIGMA_M (other pairs serve)
+        f0 = float(K[0, 0])
+        z_far = math.sqrt(base * f0 * TARGET_SIGMA_M / DISPARITY_SIGMA_PX)
+        nearest = max(np.percentile(depth, 1), base / MAX_BASE_RATIO) * (1 - DEPTH_MARGIN)
+        farthest = min(np.percentile(depth, 99), z_far) * (1 + DEPTH_MARGIN)
+        if farthest <= nearest:
+            skipped.append(f"photos {a}/{b}: no part of the corridor at depths it measures")
+            continue
         span_px = float(P1[0, 0]) * base * (1 / nearest - 1 / farthest)
         Kp, sizep = K, size
         if span_px > MAX_DISPARITIES:  # a wide baseline over deep ground: match smaller
@@ -279,7 +299,7 @@ def dense_surface(rec, max_pairs: int = MAX_PAIRS) -> DenseSurface:
         min_d = math.floor(f_rect * base / farthest)
         num_d = max(16, math.ceil((f_rect * base / nearest - min_d) / 16.0) * 16)
         if min_d + num_d > sizep[0] - 3:  # SGBM needs the search inside the image
-            skipped.append(f"photos {a}/{b}: the views overlap too little after "
+            skipped.append(f"photos {a}/{b}: the views overlap too little after"
                            f"rectification")
             continue
         maps = {}

@@ -1,0 +1,104 @@
+"""The dense surface (process/dense_surface.py) on rendered photos of a forest scene,
+with the true cameras, against the simulator's true surface: what stereo sees of the
+ground and the trees under the wires, apart from what SfM and the wire fit add."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from truth_wires import wire_result
+
+from capture.rotations import quat_to_matrix
+from process.camera_model import CameraModel
+from process.clearance import Surface, wire_clearance
+from process.dense_surface import dense_surface
+from sim.random_scene import random_scene
+from sim.scene import cap_megapixels
+from sim.truth_surface import photos_seeing, true_clearance, true_surface, true_tops
+from sim.world import build_world
+from sim.world_flight import simulate_world_flight
+
+COVERED = 0.75  # a metre whose 2 m cell the stereo covers this much (bench/clearance.py)
+
+
+@pytest.fixture(scope="module")
+def forest(tmp_path_factory):
+    """random-22 (forest under a 3-circuit line, seed < 1000) rendered at 1 MP, its
+    reconstruction replaced by the truth: true cameras, the true wires seen in the
+    photos, and for the disparity bounds (what SfM gives process) 3000 samples of the
+    true surface under the line."""
+    out = tmp_path_factory.mktemp("dense")
+    scene = cap_megapixels(random_scene(22), 1.0)
+    log, truth_path = simulate_world_flight(scene, out, progress=lambda s: None)
+    truth = json.loads(truth_path.read_text())
+    world = build_world(scene)
+    seen_ids = {i for p in truth["photos"] for i in p["visible_wire_ids"]}
+    wires = [wire_result(tw, (0.02, 0.98)) for tw in world.wires if tw.id in seen_ids]
+    pts = np.vstack([w.points_enu for w in wires])
+    surface = true_surface(world, pts[:, :2].min(axis=0) - 8, pts[:, :2].max(axis=0) + 8)
+    rng = np.random.default_rng(22)
+    sfm = surface[rng.choice(len(surface), 3000, replace=False)]
+    photos = sorted(truth["photos"], key=lambda p: p["seq"])
+    cam = truth["camera"]
+    camera = CameraModel(cam["width"], cam["height"], np.asarray(cam["K"], float).reshape(3, 3),
+                         np.asarray(cam["D"], float))
+    seqs = [p["seq"] for p in photos]
+    state = SimpleNamespace(R=np.array([quat_to_matrix(p["q_enu_camera_xyzw"]) for p in photos]),
+                            c=np.array([p["position_enu_m"] for p in photos], float))
+    rec = SimpleNamespace(solution=SimpleNamespace(state=state), camera=camera,
+                          problem=SimpleNamespace(seqs=seqs,
+                                                  cam_index={s: i for i, s in enumerate(seqs)}),
+                          wires=wires, sfm_points=sfm, log_path=str(log))
+    return rec, truth, surface, dense_surface(rec)
+
+
+def _errors(forest):
+    """Per wire metre: our clearance minus the truth's (the same true wire, over the dense
+    surface and over the true surface), seen by >= 2 true photos, the cell's coverage."""
+    rec, truth, surface, ds = forest
+    err, seen2, cover = [], [], []
+    for w in rec.wires:
+        wc = wire_clearance(0, w, Surface("dense", ds.points_enu, photos=ds.photos,
+                                          sigma_m=ds.sigma_m))
+        true = true_clearance(wc.points_enu, wc.points_enu, surface)
+        tops = true_tops(wc.points_enu, wc.points_enu, surface)
+        err.append(wc.vertical_m - true)
+        seen2.append(photos_seeing(tops, truth["photos"], truth["camera"], surface) >= 2)
+        cover.append(wc.cell_coverage)
+    e, s2, cov = np.concatenate(err), np.concatenate(seen2), np.concatenate(cover)
+    measured = np.isfinite(e) & s2
+    print(f"dense vs truth: {measured.sum()} of {s2.sum()} seen metres measured; error p50 "
+          f"{np.percentile(np.abs(e[measured]), 50):.3f} p95 "
+          f"{np.percentile(np.abs(e[measured]), 95):.3f} m; cell covered >= {COVERED}: "
+          f"{np.sum(measured & (cov >= COVERED))}; under by > 1 m "
+          f"{np.mean(e[measured] < -1.0):.3f}")
+    return e, s2, cov, measured
+
+
+@pytest.mark.slow
+def test_stereo_with_the_true_cameras_against_the_true_surface(forest) -> None:
+    """Measured at 1 MP: 681 of 1796 seen metres, error p50 0.15 m, p95 4.4 m (crown tops
+    missed), 0.7 % of the metres with a surface made up > 1 m over the truth."""
+    _, _, _, ds = forest
+    assert ds.pairs_used >= 4 and len(ds.points_enu) > 1000
+    assert np.all(ds.photos >= 3)  # kept where two pairs agree: three photos at least
+    e, s2, _, measured = _errors(forest)
+    assert s2.sum() > 1000  # the flight sees most of the corridor (18 wires, 2 spans)
+    # stereo measures more than 30 % of the metres the photos see (38 % measured)
+    assert measured.sum() > 0.3 * s2.sum()
+    # half of the metres within 0.3 m: where the top is ground or a crown stereo found
+    assert np.percentile(np.abs(e[measured]), 50) < 0.3
+    # no obstacle made up: a surface more than 1 m over the truth (what would raise a
+    # false violation) on under 2 % of the metres
+    assert np.mean(e[measured] < -1.0) < 0.02
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="issue 15's 0.3 m p95 over vegetation is not met: "
+                   "stereo loses a crown's top against the ground behind it (p95 4.4 m)")
+def test_clearance_p95_within_0_3_m_where_seen_by_two_photos(forest) -> None:
+    e, _, _, measured = _errors(forest)
+    assert np.percentile(np.abs(e[measured]), 95) <= 0.3
