@@ -246,7 +246,7 @@ def test_simulated_flight_with_7_m_bias_and_5_gcps(tmp_path):
     bias = np.array([6.0, -3.0, 2.0]) * 7.0 / np.linalg.norm([6.0, -3.0, 2.0])
     biased = tmp_path / "biased.mcap"
     biased_copy(log, biased, bias)
-    text, surveyed = synthetic_gcps(truth, build_world(scene), 5, 3, 0.5,
+    text, _surveyed = synthetic_gcps(truth, build_world(scene), 5, 3, 0.5,
                                     np.random.default_rng(7))
     gcp_file = tmp_path / "gcp_list.txt"
     gcp_file.write_text(text)
