@@ -52,6 +52,11 @@ PROVENANCE = """constants and where they were chosen:
       training folds only; the idea and its cap (3 x median response) came from one look at
       how much of each TTPLA cable (all 8 photos) passed the thresholds, so TTPLA is not
       fully unseen for it
+  curve features (process/seg_features.py) are measurements, no thresholds: which ones to
+      measure was chosen by looking at curves in all three sets (outer_ratio and side_sat
+      after the held-back confidences of all 8 TTPLA photos: the dark gap between two
+      yellow lines on 04_585 at p 0.77); the outer band's width (2 x the curve's width) is
+      a double yellow line's geometry, not fitted
   classifier coefficients (process/seg_confidence.py): fitted on the training folds only
   classifier L2 penalty: chosen inside the training folds (inner 4-fold split)
   candidate length 0.15 x diagonal (segment_ridge min_length_frac; was 0.25): compared on
@@ -417,8 +422,9 @@ def main() -> None:
         for g in np.unique(groups):
             print(f"  fold {g} scored with: {chosen[int(g)][0]}")
     f0 = np.flatnonzero(groups == 0)
-    print_table("default, fold 0 alone (never looked at this round: the detector's candidate "
-                "settings were compared on folds 1-4 only)",
+    print_table("default, fold 0 alone (the candidate length was compared on folds 1-4 only; "
+                "the local normalisation and the outer_ratio/side_sat features were designed "
+                "looking at all 8 TTPLA photos, fold 0 among them)",
                 report([photos[i] for i in f0], [preds[i] for i in f0], REPORT_THRESHOLD))
     print("\nreliability on the held-back folds (confidence bin: curves, mean confidence, "
           "fraction that are wires)")

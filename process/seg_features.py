@@ -17,7 +17,11 @@ feed the curve classifier (``seg_confidence``); the names say what each measures
   changes along its length (``side_var``); a painted line or a kerb keeps the same
   asphalt or concrete beside it all the way;
 - paint has a flat top and sharp edges (``plateau``: width at 80 % of the contrast over
-  the width at 50 %, near 1), a wire's profile is the lens's blur, rounded (lower).
+  the width at 50 %, near 1), a wire's profile is the lens's blur, rounded (lower);
+- the dark gap between two painted lines (a double yellow line) or the bright one between
+  two dark seams is a "line" only against its painted neighbours: further out (past the
+  sides, ``outer_ratio``) the road has the gap's own level, where a wire still differs
+  from the ground beyond; and its sides are saturated paint (``side_sat``).
 """
 
 from __future__ import annotations
@@ -29,7 +33,8 @@ from .wires2d import Wire2D, normals_of
 
 MEASURED = ("length_frac", "span_frac", "coverage", "rms_rel", "sag_frac", "snr", "contrast",
            "step_ratio", "steady", "width_rel", "width_growth", "sat_excess", "brightness",
-           "texture_asym", "parallel", "polarity", "heuristic", "side_var", "plateau")
+           "texture_asym", "parallel", "polarity", "heuristic", "side_var", "plateau",
+           "outer_ratio", "side_sat")
 MAX_SAMPLES = 256  # profiles per curve: enough for medians, cheap at 6000x4000
 
 
@@ -73,15 +78,19 @@ def curve_features(gray: np.ndarray, color: np.ndarray | None, wire: Wire2D,
     width = max(1.0, float(wire.width_px))
     r_core = width / 2 + 1.0
     r_side = int(np.ceil(width / 2 + 2 + max(3.0, 1.5 * width)))
-    offs = np.arange(-r_side, r_side + 1, dtype=np.float32)
+    # the outer band: as far again past the sides (a painted neighbour is as wide as the
+    # gap between two, or wider: a double yellow line at 4K is 10 px paint, 10 px gap)
+    r_outer = r_side + int(np.ceil(max(4.0, 2.0 * width)))
+    offs = np.arange(-r_outer, r_outer + 1, dtype=np.float32)
     xs = (q[:, :1] + nrm[:, :1] * offs[None]).astype(np.float32)
     ys = (q[:, 1:2] + nrm[:, 1:2] * offs[None]).astype(np.float32)
     g = cv2.remap(gray, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
                   ).astype(np.float32)
     sign = 1.0 if wire.polarity > 0 else -1.0
     core = np.abs(offs) <= r_core
-    left = offs < -(width / 2 + 2)
-    right = offs > width / 2 + 2
+    left = (offs < -(width / 2 + 2)) & (offs >= -r_side)
+    right = (offs > width / 2 + 2) & (offs <= r_side)
+    outer = np.abs(offs) > r_side
     centre = (g[:, core] * sign).max(axis=1) * sign
     gl, gr = np.median(g[:, left], axis=1), np.median(g[:, right], axis=1)
     contrast_i = (centre - 0.5 * (gl + gr)) * sign
@@ -103,13 +112,17 @@ def curve_features(gray: np.ndarray, color: np.ndarray | None, wire: Wire2D,
     third = max(1, n // 3)
     w_a = np.median(width_i[:third]) + 0.5
     w_b = np.median(width_i[-third:]) + 0.5  # + 0.5 px: a 1 px wire's width is not noise
+    outer_level = np.median(g[:, outer], axis=1)
+    outer_ratio = float(np.median((centre - outer_level) * sign / np.maximum(
+        np.abs(contrast_i), 1.0)))
     if color is not None and color.ndim == 3:
         s = _saturation(cv2.remap(color, xs, ys, cv2.INTER_LINEAR,
                                   borderMode=cv2.BORDER_REPLICATE).astype(np.float32))
-        sat_excess = float(np.median(s[:, core].mean(axis=1) -
-                                     0.5 * (np.median(s[:, left], 1) + np.median(s[:, right], 1))))
+        side_s = 0.5 * (np.median(s[:, left], 1) + np.median(s[:, right], 1))
+        sat_excess = float(np.median(s[:, core].mean(axis=1) - side_s))
+        side_sat = float(np.median(side_s - np.median(s[:, outer], 1)))
     else:
-        sat_excess = 0.0
+        sat_excess = side_sat = 0.0
     sl, sr = g[:, left].std(axis=1) + 1.0, g[:, right].std(axis=1) + 1.0
     d = pts[-1] - pts[0]
     chord = float(np.linalg.norm(d))
@@ -142,4 +155,6 @@ def curve_features(gray: np.ndarray, color: np.ndarray | None, wire: Wire2D,
         "heuristic": float(extra.get("heuristic", wire.confidence)),
         "side_var": float(np.median(np.abs(level - np.median(level))) / scale_i),
         "plateau": float(np.median(width80_i / np.maximum(width_i, 0.25))),
+        "outer_ratio": float(np.clip(outer_ratio, -3.0, 3.0)),
+        "side_sat": side_sat / 255.0,
     }

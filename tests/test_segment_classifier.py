@@ -103,3 +103,18 @@ def test_fallback_and_classifier_both_find_dark_wires_on_sky() -> None:
             assert min(d) < 1.5
         if classify:
             assert min(w.confidence for w in found) > 0.5
+
+
+def test_the_gap_between_two_painted_lines_is_no_wire_further_out() -> None:
+    """A double yellow line's dark gap differs from its painted neighbours like a dark
+    wire from the ground; past the paint the road has the gap's own level again."""
+    road = _ground(2)
+    road[188:196] += 100  # two 8 px stripes, an 8 px gap between them
+    road[204:212] += 100
+    wire = _ground(2)
+    wire[198:202] -= 60
+    wire = cv2.GaussianBlur(wire, (0, 0), 1.0)
+    f_gap = _features(road, _horizontal(199.5, 8.0, -1))
+    f_wire = _features(wire, _horizontal(199.5, 4.0, -1))
+    assert f_gap["outer_ratio"] < 0.3, f_gap  # measured 0.09
+    assert f_wire["outer_ratio"] > 0.8, f_wire  # measured 1.0
