@@ -46,6 +46,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--segmentation", choices=METHODS, default="default")
     p.add_argument("--sift-max-size", type=int, default=SfmConfig().max_image_size,
                    help="longest image side for SIFT extraction (px, default %(default)s)")
+    p.add_argument("--seed", type=int, default=SfmConfig().seed,
+                   help="seed of COLMAP's random sampling: the same log and seed give the "
+                        "same model (default %(default)s)")
     add_import_options(p)
     p.add_argument("--gcp", metavar="FILE", default=None,
                    help="ground control points, OpenDroneMap's gcp_list.txt (a projection "
@@ -87,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
     cfg = ProcessConfig(solver=args.solver, planes=args.planes, gcp_file=args.gcp,
                         refine_cameras=args.refine_cameras,
                         segmentation=replace(base.segmentation, method=args.segmentation),
-                        sfm=SfmConfig(max_image_size=args.sift_max_size),
+                        sfm=SfmConfig(max_image_size=args.sift_max_size, seed=args.seed),
                         paper=replace(base.paper, lam=args.lam,
                                       max_evaluations=args.max_evaluations))
     opts = OutputOptions(crs=args.crs, heights=Heights(args.heights),
