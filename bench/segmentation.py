@@ -205,7 +205,7 @@ def objective(photos: list[Photo], preds: list[Wires2D]) -> float:
     """One number to choose the detector by: the mean over the data sets of F at the report
     threshold (TTPLA: F of cables found and curves on a cable)."""
     fs = []
-    for ds, r in report(photos, preds, REPORT_THRESHOLD, ods=False).items():
+    for r in report(photos, preds, REPORT_THRESHOLD, ods=False).values():
         if "found" in r:
             rec = r["found"] / max(1, r["labelled"])
             prec = 1.0 - r["off"] / r["curves"] if r["curves"] else 0.0
