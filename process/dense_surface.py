@@ -58,6 +58,10 @@ MAX_PAIRS = 40  # ~1-2 s each: a minute of stereo at most
 # SGBM's cost is pixels x disparities: a pair whose depth range needs more is matched at
 # a smaller size (its depth precision falls in proportion; drone-3wire's pairs: ~100-200)
 MAX_DISPARITIES = 256
+# pairs wanted over every corridor sample: two must agree for a point to be kept, and a
+# pair finds ~85 % of what it sees (drone-3wire, open ground, 2 pairs a sample: 85 % of
+# the metres measured)
+PAIRS_PER_SAMPLE = 2
 IMAGE_MARGIN = 0.05  # a sample near the image border is cut by the rectification
 
 
@@ -218,7 +222,7 @@ def choose_pairs(seqs: list[int], R: dict[int, np.ndarray], c: dict[int, np.ndar
     cover = np.zeros(len(samples), int)
     chosen: list[tuple[int, int]] = []
     while cands and len(chosen) < max_pairs:
-        gains = [int(np.sum(both & (cover < 2))) for _, both in cands]
+        gains = [int(np.sum(both & (cover < PAIRS_PER_SAMPLE))) for _, both in cands]
         k = int(np.argmax(gains))
         if gains[k] == 0:
             break

@@ -131,8 +131,11 @@ def photos_seeing(targets_enu: np.ndarray, photos: list[dict], camera: dict,
             d = np.linalg.norm(t - c)
             s = np.arange(0.0, d - NEAR_TARGET_M, RAY_STEP_M)
             ray = c + np.outer(s / d, t - c)
-            hit = tree.query(ray, distance_upper_bound=OCCLUDER_M)[0]
-            if not np.isfinite(hit).any():
+            dist, j = tree.query(ray, distance_upper_bound=OCCLUDER_M)
+            near = np.isfinite(dist)
+            # a surface the ray passes through or under (its nearest sample not below the
+            # ray): a grazing ray over a roof or the ground passes over their samples
+            if not np.any(surface[j[near], 2] >= ray[near, 2]):
                 count[k] += 1
     return count
 
