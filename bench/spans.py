@@ -105,11 +105,15 @@ def main() -> None:
     common = ["--no-dense-surface"]  # the clearance's stereo is the same work either way
     rows = []
     if not args.no_one_job:
-        rows.append(("one job", cli_run([str(args.log), "-o", str(args.out / "one"),
-                                         *common])))
-        print(f"one job: {rows[-1]['wall_s']:.1f} s wall, {rows[-1]['cpu_s']:.1f} CPU s, "
-              f"load {rows[-1]['load']:.1f}, rc {rows[-1]['rc']}", flush=True)
-    one = json.loads((args.out / "one" / "reconstruction.json").read_text())
+        r = cli_run([str(args.log), "-o", str(args.out / "one"), *common])
+        (args.out / "one" / "run.json").write_text(json.dumps(r))
+        print(f"one job: {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} CPU s, "
+              f"load {r['load']:.1f}, rc {r['rc']}", flush=True)
+    one_run = args.out / "one" / "run.json"
+    if one_run.exists():  # this run's, or an earlier one's (--no-one-job)
+        rows.append(("one job", json.loads(one_run.read_text())))
+    one_path = args.out / "one" / "reconstruction.json"
+    one = json.loads(one_path.read_text()) if one_path.exists() else None  # failed
     results = {}
     for k in [int(x) for x in args.workers.split(",") if x]:
         out = args.out / f"spans-w{k}"
@@ -124,11 +128,15 @@ def main() -> None:
             print(r["stderr"], flush=True)
     print(f"\n{'run':28s} {'wall_s':>7s} {'cpu_s':>7s} {'load':>5s} {'jobs':>4s} "
           f"{'photos per job':>18s} {'found':>7s} {'med_m':>6s} | seconds per span job")
+    if one is None:
+        print("\nthe one job ended without a reconstruction: no wire to compare with")
+        return
     one_s = score(one, truth)
     for name, r in rows:
         data = one if name == "one job" else results.get(int(name.split()[-1]))
         if data is None:
-            print(f"{name:28s} failed (rc {r['rc']})")
+            print(f"{name:28s} {r['wall_s']:7.1f} {r['cpu_s']:7.1f} {r['load']:5.1f} failed "
+                  f"(rc {r['rc']}): {r['stderr'].strip().splitlines()[-1:]}")
             continue
         s = score(data, truth)
         med = [w.median_m for w in s.wires if w.rec_id is not None]

@@ -3,8 +3,8 @@ on a Dask cluster, their wires joined again; the merged result against one job."
 
 from __future__ import annotations
 
+import importlib.util
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -15,6 +15,7 @@ import pytest
 from process.catenary import Catenary
 from process.span_split import AlongTrack, fit_catenary, join_wires, plan_cuts
 from process.spans import SpanError, auto_jobs, parse_spans
+from sim.score import score
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -47,8 +48,8 @@ def test_along_track_follows_a_bend() -> None:
 def test_cuts_contiguous_with_overlap() -> None:
     pos = _corridor_positions(30)
     cuts = plan_cuts(pos, 3, 4)
-    assert cuts.own == [list(range(0, 10)), list(range(10, 20)), list(range(20, 30))]
-    assert cuts.photos == [list(range(0, 14)), list(range(6, 24)), list(range(16, 30))]
+    assert cuts.own == [list(range(10)), list(range(10, 20)), list(range(20, 30))]
+    assert cuts.photos == [list(range(14)), list(range(6, 24)), list(range(16, 30))]
     assert [round(b[0], 6) for b in cuts.bounds[1:]] == [114.0, 234.0]  # between photos
     assert cuts.bounds[0][0] == -np.inf and cuts.bounds[-1][1] == np.inf
     assert plan_cuts(pos, 99, 4).photos[0] == [0, 1, 2, 3, 4]  # at most one job per photo
@@ -136,6 +137,51 @@ def test_bad_options_one_line(tmp_path: Path) -> None:
     for args in (["--spans", "x"], ["--spans", "2", "--workers", "0"]):
         r = subprocess.run([sys.executable, "-m", "capture.cli", "process", str(log), "-o",
                             str(tmp_path / "o"), *args], capture_output=True, text=True,
-                           cwd=ROOT, timeout=120)
+                           cwd=ROOT, timeout=120, check=False)
         assert r.returncode == 2, r.stderr
         assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+def _bench_spans():
+    spec = importlib.util.spec_from_file_location("bench_spans", ROOT / "bench" / "spans.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(3600)
+def test_corridor_in_three_span_jobs_matches_one_job(tmp_path_factory) -> None:
+    """The built-in corridor (3 spans, 27 photos) as 3 span jobs on a local Dask cluster
+    of 2 workers, against the same log as one job: one origin, unique ids, every job
+    listed, and each wire both found (the same true wire) within 0.02 m of the other."""
+    from sim.scene import load_scene
+    from sim.world_flight import simulate_world_flight
+
+    tmp = tmp_path_factory.mktemp("corridor-spans")
+    log, truth_path = simulate_world_flight(load_scene("corridor"), tmp / "sim",
+                                            progress=lambda s: None)
+    bench = _bench_spans()
+    one_run = bench.cli_run([str(log), "-o", str(tmp / "one"), "--no-dense-surface"])
+    assert one_run["rc"] == 0, one_run["stderr"]
+    run = bench.cli_run([str(log), "-o", str(tmp / "spans"), "--no-dense-surface",
+                         "--spans", "3", "--workers", "2"])
+    assert run["rc"] == 0, run["stderr"]
+    one = json.loads((tmp / "one" / "reconstruction.json").read_text())
+    data = json.loads((tmp / "spans" / "reconstruction.json").read_text())
+    assert data["format"] == "wirescan-reconstruction" and data["frame"] == "enu"
+    assert data["origin"] == one["origin"]
+    assert len(data["spans"]) == 3 and all("error" not in s for s in data["spans"])
+    ids = [w["id"] for w in data["wires"] + data["doubtful_wires"]]
+    assert len(ids) == len(set(ids))
+    for s in data["spans"]:
+        assert (tmp / "spans" / s["report"]).is_file()
+    assert sorted(q for s in data["spans"] for q in s["own_photos"]) == list(range(27))
+    truth = json.loads(truth_path.read_text())
+    both = bench.compare(one, data, truth)
+    assert both, (f"no wire found by both: one job {score(one, truth).found}, span jobs "
+                  f"{score(data, truth).found} of {len(truth['wires'])}")
+    far = [x for x in both if x["median_m"] > 0.02]
+    assert not far, "; ".join(
+        f"true wire {x['true']}: {x['median_m']:.3f} m apart (one job {x['one_vs_truth_m']:.3f}"
+        f" m from the truth, span jobs {x['spans_vs_truth_m']:.3f} m)" for x in far)
