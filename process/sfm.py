@@ -49,10 +49,12 @@ class SfmConfig:
     max_num_features: int = 8192
     # COLMAP's default -1 first doubles the photo: on drone-3wire's 11 photos (2400 px)
     # SIFT took 90.6 s that way and 15.6 s from the photo itself (0), 13.8 k against
-    # 14.0 k features per photo. None: double it only while the doubled photo still fits
-    # in max_image_size (what a photo of that size costs anyway): lund's 1024 px photos
-    # gave 2.0 k features each from the photo itself and 2-3 of 29 registered, 7.4 k
-    # doubled and 29/29 (every pair) -- small photos need the doubled octave
+    # 14.0 k features per photo. None: from the photo itself, then doubled (while the
+    # doubled photo still fits in max_image_size) if the median photo gave fewer than
+    # half of max_num_features: lund's 1024 px phone photos gave 2.0 k each from the
+    # photo itself and 2-3 of 29 registered, 7.4 k doubled and 24-29/29; drone-3wire at
+    # 1 MP (1155 px) 5.6 k from the photo itself, 11/11 registered in 29 s of SfM, where
+    # doubled (13.4 k) SfM took 208 s under load
     first_octave: int | None = None
     # "auto": pairs from the pose priors (exhaustive for a few photos or when a photo
     # has no prior), "spatial" (the priors always), "exhaustive", "sequential"
@@ -137,7 +139,7 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
     db = workdir / "database.db"
     names = {image_name(seq): seq for seq, _ in photos}
     features_key = _key(sorted((image_name(s), hashlib.sha1(d).hexdigest()) for s, d in photos),
-                        cal, cfg.max_image_size, cfg.max_num_features, first_octave(cal, cfg))
+                        cal, cfg.max_image_size, cfg.max_num_features, cfg.first_octave)
     stats: dict[str, float] = {}
     t = time.monotonic()
     if _reusable(workdir / "features.key", features_key, db):
@@ -148,7 +150,12 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
         images.mkdir(parents=True)
         for seq, data in photos:
             (images / image_name(seq)).write_bytes(data)
-        extract(db, images, list(names), cal, cfg, progress)
+        octave = 0 if cfg.first_octave is None else cfg.first_octave
+        extract(db, images, list(names), cal, cfg, progress, octave)
+        if cfg.first_octave is None and _too_few_features(db, cal, cfg):
+            progress("SfM features: too few from the photos themselves; again, doubled")
+            db.unlink()
+            extract(db, images, list(names), cal, cfg, progress, -1)
         (workdir / "features.key").write_text(features_key)
     stats["extraction_s"] = time.monotonic() - t
     t = time.monotonic()
@@ -238,7 +245,7 @@ def _reusable(key_file: Path, key: str, db: Path) -> bool:
 
 
 def extract(db: Path, images: Path, names: list[str], cal: Calibration, cfg: SfmConfig,
-            progress: ProgressFn = lambda s: None) -> None:
+            progress: ProgressFn = lambda s: None, octave: int = 0) -> None:
     """SIFT into ``db``, ``num_threads`` photos per call (as fast as one call for all:
     15.6 vs 15.5 s on drone-3wire's 11 photos), all of them on one camera."""
     import pycolmap
@@ -249,7 +256,7 @@ def extract(db: Path, images: Path, names: list[str], cal: Calibration, cfg: Sfm
     extraction.num_threads = cfg.num_threads
     extraction.max_image_size = cfg.max_image_size
     extraction.sift.max_num_features = cfg.max_num_features
-    extraction.sift.first_octave = octave = first_octave(cal, cfg)
+    extraction.sift.first_octave = octave
     size = min(cfg.max_image_size, max(cal.width, cal.height))
     tracker = Tracker(progress, "SfM features", len(names), "photos")
     tracker.note = f"SIFT at {size} px" + (" (doubled)" if octave < 0 else "")
@@ -274,12 +281,16 @@ def extract(db: Path, images: Path, names: list[str], cal: Calibration, cfg: Sfm
             tracker.advance(len(names[i:i + batch]))
 
 
-def first_octave(cal: Calibration, cfg: SfmConfig) -> int:
-    """SIFT's first octave: ``cfg.first_octave``, or -1 (the photo doubled) when twice the
-    photo's longer side is still within ``max_image_size``, else 0."""
-    if cfg.first_octave is not None:
-        return cfg.first_octave
-    return -1 if 2 * max(cal.width, cal.height) <= cfg.max_image_size else 0
+def _too_few_features(db: Path, cal: Calibration, cfg: SfmConfig) -> bool:
+    """Whether SIFT should run again on the doubled photos: the median photo gave fewer
+    than half of ``max_num_features`` and the doubled photo fits in ``max_image_size``."""
+    import pycolmap
+
+    if 2 * max(cal.width, cal.height) > cfg.max_image_size:
+        return False
+    with pycolmap.Database.open(str(db)) as d:
+        counts = [d.num_keypoints_for_image(im.image_id) for im in d.read_all_images()]
+    return bool(counts) and float(np.median(counts)) < 0.5 * cfg.max_num_features
 
 
 def choose_pairs(seqs: list[int], priors: dict[int, CaptureRecord], cal: Calibration,
