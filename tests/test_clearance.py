@@ -127,8 +127,8 @@ def forest(tmp_path_factory):
     """A randomised world with trees and bushes under the line (seed 3: 171 trees and 85
     bushes in the corridor), its true surface around one span's middle wire, and that
     wire as a WireResult (its true points; its catenary in the wire's own plane)."""
-    from process.catenary import Catenary
-    from process.wire_fit import WireResult
+    from truth_wires import wire_result
+
     from sim.random_scene import random_scene
     from sim.truth_surface import true_surface
     from sim.world import build_world
@@ -137,17 +137,8 @@ def forest(tmp_path_factory):
     world = build_world(scene)
     tw = max(world.wires, key=lambda w: sum(t.under_line for t in world.trees
                                             if np.linalg.norm(t.base_enu_m[:2] - w.vertex_enu_m[:2]) < 40))
-    pts = np.asarray(tw.points_enu_m, float)
-    n = np.asarray(tw.plane_normal_enu, float)
-    along = np.array([-n[1], n[0], 0.0])
-    s = pts @ along
-    if s[-1] < s[0]:
-        along, s = -along, -s
-    cat = tw.catenary
-    s_start = float(np.asarray(tw.span_start_enu_m) @ along)  # the truth's s from span start
-    wire = WireResult(0, n, float(tw.plane_offset_m), along, pts,
-                      Catenary(cat.a_m, cat.s0_m + s_start, cat.z0_m), (s.min(), s.max()),
-                      0.0, 0.0, [], len(pts), 0)
+    wire = wire_result(tw)
+    pts = wire.points_enu
     lo = pts[:, :2].min(axis=0) - 15
     hi = pts[:, :2].max(axis=0) + 15
     return scene, world, tw, wire, true_surface(world, lo, hi)
