@@ -360,7 +360,11 @@ def _fit_alone(problem: Problem, track: Track, cfg: ProcessConfig
     """One track on its own plane and azimuth, the cameras fixed."""
     single = replace(problem, tracks=[replace(track, plane=0)], n_planes=1,
                      offsets0=np.asarray(problem.offsets0)[[track.plane]], points=None)
-    return single, solve_fast(single, replace(cfg.fast, refine_cameras=False))
+    # a lone straight edge (lund) drives the catenary to infinity; numpy's overflow
+    # warnings from inside the solver are not for the user: the caller judges the fit
+    # (no finite residual -> "fits no catenary")
+    with np.errstate(all="ignore"):
+        return single, solve_fast(single, replace(cfg.fast, refine_cameras=False))
 
 
 def _stray_curves(track: Track, sol: Solution, cfg: ProcessConfig) -> set[int]:

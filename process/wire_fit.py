@@ -71,11 +71,15 @@ def fit_catenary(s: np.ndarray, z: np.ndarray, w: np.ndarray, start: Catenary | 
         u = np.clip((s - x[0]) / a, -50, 50)
         return (z - (x[1] + a * (np.cosh(u) - 1))) / np.cosh(u) * w
 
-    r = least_squares(f, [start.s0_m, start.z0_m, np.log(max(start.a_m, 1e-3))],
-                      loss="soft_l1", f_scale=3.0)
-    cat = Catenary(float(np.exp(r.x[2])), float(r.x[0]), float(r.x[1]))
-    with np.errstate(over="ignore", invalid="ignore"):
-        finite = np.all(np.isfinite(cat.z(np.array([s.min(), s.max()]))))
+    # A degenerate track (a lone straight edge: the lund photo set) runs a to 1e308 and
+    # s0, z0 with it; numpy's overflow warnings from inside the solver reached the user's
+    # terminal. Silenced here only: the result is judged below (a finite curve over the
+    # seen stretch, not sharper than a > 0.05 x the stretch), so nothing is hidden.
+    with np.errstate(all="ignore"):
+        r = least_squares(f, [start.s0_m, start.z0_m, np.log(max(start.a_m, 1e-3))],
+                          loss="soft_l1", f_scale=3.0)
+        cat = Catenary(float(np.exp(r.x[2])), float(r.x[0]), float(r.x[1]))
+        finite = bool(np.all(np.isfinite(cat.z(np.array([s.min(), s.max()])))))
     return cat if finite and cat.a_m > 0.05 * np.ptp(s) else None  # no wire hangs that way
 
 

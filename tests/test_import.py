@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime as dt
 import math
+import re
 import struct
 from pathlib import Path
 
@@ -19,8 +20,8 @@ from capture.geo import EnuFrame
 from capture.rotations import R_BODY_CAMERA_FORWARD, R_ENU_NED, euler_to_matrix, quat_to_matrix
 from process.importer.attitude import R_enu_camera_from_gimbal, gimbal_angles_deg
 from process.importer.dji_xmp import DjiXmp, dji_xmp_packet, parse_dji_xmp
-from process.importer.export import exif_bytes, with_metadata
 from process.importer.exif import read_photo_meta
+from process.importer.export import exif_bytes, with_metadata
 from process.importer.intrinsics import DIAGONAL_35MM_MM
 from process.importer.to_flightlog import ImportOptions, import_photos
 
@@ -88,6 +89,11 @@ def test_process_on_lund_folder_ends_in_one_line_and_nonzero(tmp_path, capfd):
     assert len(last) == 1, err[-2000:]
     assert "no wire" in last[0] or "with an attitude" in last[0], last[0]
     assert "Traceback" not in err
+    assert "RuntimeWarning" not in err, err[-2000:]  # numpy's words are not the user's
+    # the report of the failed run: the SfM summary and the error in words
+    report = (tmp_path / "out" / "report.html").read_text()
+    assert re.search(r"\d+ of 29 photos registered", report), "no SfM summary in the report"
+    assert "no wire was seen in two photos" in report or "with an attitude" in report
 
 
 # ----------------------------------------------------------------------------- DJI (real)
