@@ -21,7 +21,9 @@ class Catenary:
     z0_m: float
 
     def z(self, s: np.ndarray | float) -> np.ndarray:
-        return self.z0_m + self.a_m * (np.cosh((np.asarray(s) - self.s0_m) / self.a_m) - 1.0)
+        with np.errstate(over="ignore"):  # far from the vertex: inf, which callers test
+            return self.z0_m + self.a_m * (np.cosh((np.asarray(s) - self.s0_m) / self.a_m)
+                                           - 1.0)
 
     def sag_m(self, s1: float, s2: float) -> float:
         """Vertical distance from the chord between s1 and s2 to the curve at mid-span."""
