@@ -69,8 +69,10 @@ class SfmConfig:
     init_min_tri_angles_deg: tuple[float, ...] = (16.0, 4.0, 2.0)
     num_threads: int = 2
     # threads of the incremental mapper (its RANSAC and bundle adjustment): None is
-    # num_threads; 1 with a seed makes the model the same run after run (see seed)
-    mapping_threads: int | None = None
+    # num_threads. 1: with 2 threads the seeded mapper is not repeatable (one database,
+    # drone-3wire at 1.1 MP, 7 photos, three runs: 4831/4831/4836 points, cameras 0.065 m
+    # apart, wires 12 mm; with 1 thread three runs identical, 1.8-2.3 s against 1.5-1.8 s)
+    mapping_threads: int | None = 1
     # the seed of COLMAP's random sampling (RANSAC in matching and mapping, the mapper's
     # choices); None: COLMAP's own (time-seeded, another model every run)
     seed: int | None = 0

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import json
 import shutil
 from pathlib import Path
@@ -139,13 +138,12 @@ def test_sfm_failure_falls_back_to_the_priors(drone, tmp_path: Path) -> None:
     from process.reconstruct import ProcessConfig
     from process.sfm import SfmConfig
 
-    # the shared run's segmentation and SIFT features and matches (copied: run_sfm keeps
-    # them for the same photos and options); the mapping, with its new option, runs anew
+    # the shared run's SIFT features and matches (copied: run_sfm keeps them for the same
+    # photos and options); the segmentation and the mapping, with its new option, run anew
     shutil.copytree(drone[3] / "work" / "sfm", tmp_path / "work" / "sfm")
     said: list[str] = []
     cfg = ProcessConfig(sfm=SfmConfig(init_min_tri_angles_deg=(89.0,)))
-    rec = reconstruct(drone[0].log_path, tmp_path / "work", cfg, progress=said.append,
-                      segmented=copy.deepcopy(drone[0].segs))
+    rec = reconstruct(drone[0].log_path, tmp_path / "work", cfg, progress=said.append)
     assert any("matches" in t and "kept from the last run" in t for t in said)
     fell_back = [w for w in rec.warnings if "Structure from Motion failed" in w]
     assert fell_back and "matched points were triangulated" in fell_back[0]

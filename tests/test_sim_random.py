@@ -190,16 +190,17 @@ def _bench():
     return module
 
 
-# The chain on two random seeds at 1 MP, the wires as many pixels wide as at full size.
-# Measured on the committed pipeline (2026-12-16, 2 loaded cores): seed 24 (parallel pass,
-# RTK fixed, 3 wires in >= 3 photos) found 1 of 3 with no extra in each of three runs,
-# median 0.125 and 0.128 m in the two runs that printed it, after the cameras' common
-# rigid error 0.015 / 0.077 / 0.078 m (the chain is not repeatable yet: issue #11 item 4). Seed 43 (oblique, 24 photos)
-# ran past 19 minutes and was stopped: too slow for the suite. The issue asks >= 95% of the
-# wires and a median <= 0.10 m with RTK: the bounds below are what the pipeline achieves
-# now (about twice the worst run), so a change that loses what it finds fails; the gap to
-# the goal is open (issue #11 item 3).
-E2E = {24: {"found": 1, "extra": 0, "median_m": 0.25, "rel_m": 0.15}}
+# The chain on a random seed at 1 MP, the wires as many pixels wide as at full size.
+# Measured on the committed pipeline: session 4, seed 24 (parallel pass, RTK fixed, 3 wires
+# in >= 3 photos) found 1 of 3, no extra, median 0.125-0.128 m (not repeatable then);
+# session 5 (2026-12-16, after the association's pruning and two-sided sweep, seeded and
+# single-threaded mapping: the same numbers run after run) 3 of 3 and 1 extra, median
+# 0.126 m, 0.078 m after the cameras' common rigid error. Seed 43 (oblique, 24 photos) ran
+# past 19 minutes: too slow for the suite. The issue asks >= 95% of the wires, <= 0.1
+# extra per flight and a median <= 0.10 m with RTK: the bounds below are what the pipeline
+# achieves now (medians about twice), so a change that loses what it finds fails; the
+# extra and the gap to the goal are open (issue #11).
+E2E = {24: {"found": 3, "extra": 1, "median_m": 0.25, "rel_m": 0.15}}
 
 
 @pytest.mark.slow
