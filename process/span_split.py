@@ -23,9 +23,8 @@ import itertools
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
-from .catenary import Catenary
+from . import wire_fit
 
 
 @dataclass(frozen=True)
@@ -127,17 +126,10 @@ def fit_catenary(points_enu_m: np.ndarray) -> dict | None:
     normal = np.array([-t[1], t[0]])
     s = (p[:, :2] - c) @ t
     z = p[:, 2]
-    lo = int(np.argmin(z))
-
-    def res(x):
-        return Catenary(x[0], x[1], x[2]).z(s) - z
-
-    try:
-        fit = least_squares(res, [max(50.0, np.ptp(s)), s[lo], z[lo]],
-                            bounds=([1.0, -np.inf, -np.inf], [1e7, np.inf, np.inf]))
-    except ValueError:
+    # the one catenary fit of the chain (robust, judged: None when no wire hangs so)
+    cat = wire_fit.fit_catenary(s, z, np.ones_like(s))
+    if cat is None:
         return None
-    cat = Catenary(*fit.x)
 
     def at(si):
         return [float(v) for v in (*(c + si * t), cat.z(si))]
@@ -148,7 +140,7 @@ def fit_catenary(points_enu_m: np.ndarray) -> dict | None:
             "catenary": {"a_m": float(cat.a_m), "vertex_enu_m": at(cat.s0_m),
                          "span_start_enu_m": at(s1), "span_end_enu_m": at(s2),
                          "sag_m": float(cat.sag_m(s1, s2)),
-                         "rms_m": float(np.sqrt(np.mean(fit.fun**2)))}}
+                         "rms_m": float(np.sqrt(np.mean((cat.z(s) - z) ** 2)))}}
 
 
 def join_wires(per_job: list[list[dict]], cuts: Cuts) -> list[dict]:
