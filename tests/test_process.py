@@ -161,11 +161,15 @@ def test_sfm_failure_falls_back_to_the_priors(drone, tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_handheld_paper_setting_plane_depth(tmp_path: Path) -> None:
-    """The paper's setting: 7 handheld 6000x4000 photos of 6 wires on two planes ~100 m
-    away, GNSS priors of 1 m: all 6 wires, the plane depth error under 2% (the paper had
-    10%; measured 0.2-0.7%)."""
-    log, truth = simulate_world_flight(load_scene("handheld-6wire"), tmp_path,
-                                       progress=lambda t: None)
+    """The paper's setting: 7 handheld photos of 6 wires on two planes ~100 m away, GNSS
+    priors of 1 m: all 6 wires, the plane depth error under 2% (the paper had 10%).
+    The photos at 3000x2000 (the wires as many px wide as at 6000x4000): the suite's
+    slowest test took 185 s at full size (depth error 0.2-0.7%); at 3000x2000 the
+    depth error was 1.02% (session 5), still half the bound; bench/reconstruction.py
+    measures the full size."""
+    from sim.scene import cap_megapixels
+    scene = cap_megapixels(load_scene("handheld-6wire"), 6.0, keep_wire_px=True)
+    log, truth = simulate_world_flight(scene, tmp_path, progress=lambda t: None)
     rec = reconstruct(log, tmp_path / "work", progress=lambda t: None)
     s = score(reconstruction_json(rec), json.loads(truth.read_text()))
     assert s.found == 6 and s.extra_wires == 0
