@@ -457,9 +457,18 @@ def _wires_html(data: dict) -> str:
             "a systematic error of the cameras or their geo-reference is not in it. Above "
             "ground: over the 10th percentile of "
             "the SfM points within 15 m. Clearance: over the highest surface point within 2 m "
-            "horizontally. The spans are not checked against the supports: towers are not "
-            "detected.</p>")
+            "horizontally. " + _supports_words(data.get("line")) + "</p>")
     return out
+
+
+def _supports_words(line: dict | None) -> str:
+    """What the span-vs-supports check (process/supports.py) could rest on, in words."""
+    n = len(line["supports"]) if line else 0
+    if not n:
+        return ("No support (tower, pole) was found, so the spans are not checked "
+                "against the supports.")
+    return (f"The spans are checked against {n} support(s) found where wire ends meet or "
+            "over a rising column of surface points.")
 
 
 PAGE = """<!doctype html><html lang="en"><head><meta charset="utf-8">
@@ -526,6 +535,40 @@ def write_report(out: Path, rec, reconstruction: dict, assessment=None,
             + "<h2>Optimisation (the paper's Table I)</h2>" + table1
             + "<h2>Photos</h2>" + _photos_html(images, out, opts.report_assets, True)
             + "<h2>Configuration</h2>" + config_words(rec.config, extra)
+            + ("" if geo is None else f"<p>Heights: {_e(geo['vertical_datum'])}.</p>"))
+    path = out / "report.html"
+    path.write_text(_page(body), encoding="utf-8")
+    return path
+
+
+def write_spans_report(out: Path, data: dict) -> Path:
+    """report.html of a run in span jobs: the merged wires (the same table as one job's
+    report), the spans with a link to each job's own report, the warnings deduplicated."""
+    rows = []
+    for s in data["spans"]:
+        a = "start" if s["along_start_m"] is None else f"{s['along_start_m']:.0f} m"
+        b = "end" if s["along_end_m"] is None else f"{s['along_end_m']:.0f} m"
+        what = s.get("error", f"{len(s['wires'])} wire(s), "
+                              f"{len(s['doubtful_wires'])} doubtful")
+        rows.append(f"<tr><td>{s['index']}</td><td>{a} to {b}</td><td>{len(s['photos'])}"
+                    f"</td><td style='text-align:left'>{_e(what)}</td>"
+                    f"<td>{s['seconds']:.0f}</td><td><a href=\"{_e(s['report'])}\">"
+                    "report</a></td></tr>")
+    cuts = ", ".join(f"{c:.0f} m" for c in data["split"]["cuts_along_m"]) or "nowhere"
+    n_ok, n_bad = len(data["wires"]), len(data.get("doubtful_wires", []))
+    status = (f"{n_ok} wire(s) reconstructed in {len(data['spans'])} span job(s)"
+              + (f", {n_bad} more found implausible and kept apart" if n_bad else "") + ".")
+    geo = data.get("georeferencing")
+    body = (_header(data["source"]["log"], data["source"].get("images_total"), status,
+                    n_ok > 0)
+            + f"<p>Cut along the flight path ({data['split']['path_length_m']:.0f} m) at "
+              f"{cuts}; {data['metrics']['seconds']['total']:.0f} s on "
+              f"{data['metrics']['workers']} worker(s).</p>"
+            + "<h2>Span jobs</h2><table><tr><th>span</th><th>along the path</th>"
+              "<th>photos</th><th>result</th><th>seconds</th><th></th></tr>"
+            + "".join(rows) + "</table>"
+            + "<h2>Wires (merged)</h2>" + _wires_html(data)
+            + "<h2>Warnings</h2>" + _warnings_html(data["warnings"])
             + ("" if geo is None else f"<p>Heights: {_e(geo['vertical_datum'])}.</p>"))
     path = out / "report.html"
     path.write_text(_page(body), encoding="utf-8")

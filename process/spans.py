@@ -14,7 +14,6 @@ that holds it as its own (not an overlap photo), and ``spans`` listing each job.
 
 from __future__ import annotations
 
-import html
 import json
 import logging
 import time
@@ -27,6 +26,7 @@ from capture.flightlog import FlightLog
 
 from .outputs import OutputOptions
 from .progress import Tracker
+from .report import write_spans_report
 from .reconstruct import ProcessConfig, ProcessError
 from .span_split import Cuts, join_wires, plan_cuts
 
@@ -189,7 +189,7 @@ def process_spans(log_path: str, out: Path, cfg: ProcessConfig, opts: OutputOpti
                                   "span_jobs": [round(r["seconds"], 2) for r in results]}
     data["metrics"]["workers"] = n_workers
     (out / "reconstruction.json").write_text(json.dumps(data, indent=1))
-    write_index(out, data)
+    write_spans_report(out, data)
     return data
 
 
@@ -262,32 +262,6 @@ def merge(results: list[dict], cuts: Cuts, photos_total: int, overlap: int) -> d
 
 def _num(v: float) -> float | None:
     return round(float(v), 2) if np.isfinite(v) else None
-
-
-def write_index(out: Path, data: dict) -> Path:
-    """report.html: the spans, their wires and a link to each span job's own report."""
-    rows = []
-    for s in data["spans"]:
-        a = "start" if s["along_start_m"] is None else f"{s['along_start_m']:.0f} m"
-        b = "end" if s["along_end_m"] is None else f"{s['along_end_m']:.0f} m"
-        what = html.escape(s.get("error", f"{len(s['wires'])} wire(s), "
-                                          f"{len(s['doubtful_wires'])} doubtful"))
-        rows.append(f"<tr><td>{s['index']}</td><td>{a} to {b}</td><td>{len(s['photos'])}"
-                    f"</td><td>{what}</td><td>{s['seconds']:.0f} s</td><td><a href=\""
-                    f"{html.escape(s['report'])}\">report</a></td></tr>")
-    sup = ", ".join(f"{c:.0f} m" for c in data["split"]["cuts_along_m"]) or "none"
-    warn = "".join(f"<li>{html.escape(w)}</li>" for w in data["warnings"])
-    page = ("<!doctype html><html><head><meta charset=\"utf-8\"><title>wirescan: "
-            f"{html.escape(data['source']['log'])} in spans</title></head><body>"
-            f"<h1>{html.escape(data['source']['log'])}: {len(data['wires'])} wire(s) in "
-            f"{len(data['spans'])} span job(s)</h1><p>Cut along the flight path at: {sup}; "
-            f"{data['metrics']['seconds']['total']:.0f} s on {data['metrics']['workers']}"
-            " worker(s).</p><table border=\"1\"><tr><th>span</th><th>along the path</th>"
-            "<th>photos</th><th>result</th><th>seconds</th><th></th></tr>" + "".join(rows)
-            + f"</table><h2>Warnings</h2><ul>{warn}</ul></body></html>")
-    path = out / "report.html"
-    path.write_text(page)
-    return path
 
 
 def run_cli(args, out: Path, cfg: ProcessConfig, opts: OutputOptions) -> int:

@@ -189,8 +189,11 @@ def test_two_span_jobs_merge_into_one_reconstruction(one_and_two_jobs) -> None:
     assert len(data["spans"]) == 2 and all("error" not in s for s in data["spans"])
     ids = [w["id"] for w in data["wires"] + data["doubtful_wires"]]
     assert len(ids) == len(set(ids))
+    page = (tmp / "spans" / "report.html").read_text()  # the merged report (report.py)
+    assert f"{len(data['wires'])} wire(s) reconstructed in 2 span job(s)" in page
     for s in data["spans"]:
         assert (tmp / "spans" / s["report"]).is_file()
+        assert f'href="{s["report"]}"' in page
     assert sorted(q for s in data["spans"] for q in s["own_photos"]) == list(
         range(len(truth["photos"])))
     assert len(both) == len(truth["wires"]), (
