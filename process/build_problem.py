@@ -80,7 +80,7 @@ def build_problem(camera: CameraModel, poses: dict[int, Pose], assoc: Associatio
             sig_r.append(None)
             continue
         pr.append(prior_pose(rec))
-        sig_m.append(np.maximum(np.asarray(rec.position_sigma_m or (5.0, 5.0, 10.0)), 1e-3))
-        sig_r.append(np.radians(max(rec.attitude_sigma_deg or 2.0, 0.01)))
+        sig_m.append(np.maximum(np.asarray(rec.position_sigma_or_assumed_m), 1e-3))
+        sig_r.append(np.radians(max(rec.attitude_sigma_or_assumed_deg, 0.01)))
     return Problem(camera, seqs, [poses[s] for s in seqs], tracks, len(plane_offsets),
                    assoc.phi, np.array(plane_offsets), points, pr, sig_m, sig_r)

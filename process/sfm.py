@@ -325,9 +325,8 @@ def choose_pairs(seqs: list[int], priors: dict[int, CaptureRecord], cal: Calibra
     from scipy.spatial.transform import Rotation
 
     centres = np.array([priors[s].position_enu_m for s in placed], float)
-    # a prior without sigmas: the solver's own stand-in (build_problem.py)
-    var_m2 = np.array([priors[s].position_sigma_m or (5.0, 5.0, 10.0) for s in placed],
-                      float) ** 2
+    # a prior without sigmas: the one stand-in (capture.flightlog.records)
+    var_m2 = np.array([priors[s].position_sigma_or_assumed_m for s in placed], float) ** 2
     axes = Rotation.from_quat([priors[s].q_enu_camera_xyzw for s in placed]).apply([0, 0, 1])
     # an attitude with no sigma or none at all (import's 180 deg) says nothing of the view
     att_rad = np.radians([180.0 if priors[s].extra.get("no_attitude")
@@ -425,7 +424,7 @@ def align(result: SfmResult, priors: dict[int, CaptureRecord], cfg: SfmConfig
         return None
     a = np.array([result.poses[s].position_enu_m for s in seqs])
     b = np.array([priors[s].position_enu_m for s in seqs])
-    sig = np.array([np.mean(priors[s].position_sigma_m or (1.0, 1.0, 1.0)) for s in seqs])
+    sig = np.array([np.mean(priors[s].position_sigma_or_assumed_m) for s in seqs])
     w = 1.0 / np.maximum(sig, 1e-3) ** 2
     ca, cb = (w @ a) / w.sum(), (w @ b) / w.sum()
     A, B = a - ca, b - cb
@@ -436,7 +435,7 @@ def align(result: SfmResult, priors: dict[int, CaptureRecord], cfg: SfmConfig
         g = priors[s].gravity_camera
         if g is None:
             continue
-        sigma_g = np.radians(max(priors[s].attitude_sigma_deg or 2.0, 0.01))
+        sigma_g = np.radians(max(priors[s].attitude_sigma_or_assumed_deg, 0.01))
         g_sfm = result.poses[s].R_enu_camera @ np.asarray(g, float)
         H += cfg.gravity_weight / sigma_g ** 2 * np.outer(g_sfm, [0.0, 0.0, -1.0])
     U, _, Vt = np.linalg.svd(H)

@@ -76,6 +76,13 @@ def test_minimal_foreign_log_reads_back(tmp_path: Path) -> None:
     assert photos[1].capture.extra == {"their_own_field": "kept"}
     assert photos[0].decode().shape == (60, 80, 3)
     assert "no camera_mount metadata" in log.warnings
+    # the sigmas are optional: what they are taken to be is one stand-in, said once
+    from capture.flightlog.records import ASSUMED_POSITION_SIGMA_M
+    assert photos[1].capture.position_sigma_or_assumed_m == ASSUMED_POSITION_SIGMA_M
+    assert [w for w in log.warnings if "no position_sigma_m" in w] == [
+        "2 of 2 capture records have no position_sigma_m (seq 7-8): taken as 5/5/10 m "
+        "(standalone GNSS)"]
+    assert sum("no attitude_sigma_deg" in w for w in log.warnings) == 1
     result = run_cli("inspect", str(path))
     assert result.returncode == 0, result.stderr
     assert "Photos: 2 (seq 7..8), 2 with pose prior, 2 decode" in result.stdout

@@ -36,7 +36,8 @@ from ..errors import (
 from ..geo import EnuFrame
 from . import contract, foxglove
 from .messages import Decoders, image_fields, log_message, scan_messages
-from .records import Calibration, CameraMount, CaptureRecord, LogMessage, Origin
+from .records import (ASSUMED_ATTITUDE_SIGMA_DEG, ASSUMED_POSITION_SIGMA_M, Calibration,
+                      CameraMount, CaptureRecord, LogMessage, Origin)
 from .recovery import Recovery, make_recovery
 from .scan import Damage, ScanEnd
 
@@ -323,6 +324,7 @@ class FlightLog:
         lost = [c.seq for c in self.captures if (c.seq, c.stamp_ns) not in photo_keys]
         if lost:
             self.warnings.append(f"capture records without a photo (seq {_ranges(lost)})")
+        self._warn_assumed_sigmas()
         self._check_origin_against_geotags()
         for name, problem in sorted(self.metadata_problems.items()):
             self.warnings.append(f"metadata record '{name}' {problem}: its values are not used")
@@ -353,6 +355,24 @@ class FlightLog:
                 self.warnings.append(
                     f"file was cut ({r.reason}); recovered every complete message, "
                     f"lost {r.cut_bytes} bytes at the end{lost_s}")
+
+    def _warn_assumed_sigmas(self) -> None:
+        """Say where a prior's sigma is missing and what it is taken to be instead."""
+        # (an imported photo with no fix or no attitude says so in its own extra fields)
+        no_pos = [c.seq for c in self.captures
+                  if not c.position_sigma_m and not c.extra.get("no_fix")]
+        no_att = [c.seq for c in self.captures
+                  if not c.attitude_sigma_deg and not c.extra.get("no_attitude")]
+        n = len(self.captures)
+        if no_pos:
+            sx, sy, sz = ASSUMED_POSITION_SIGMA_M
+            self.warnings.append(
+                f"{len(no_pos)} of {n} capture records have no position_sigma_m (seq "
+                f"{_ranges(no_pos)}): taken as {sx:g}/{sy:g}/{sz:g} m (standalone GNSS)")
+        if no_att:
+            self.warnings.append(
+                f"{len(no_att)} of {n} capture records have no attitude_sigma_deg (seq "
+                f"{_ranges(no_att)}): taken as {ASSUMED_ATTITUDE_SIGMA_DEG:g} deg")
 
     def _check_origin_against_geotags(self) -> None:
         """The origin against the photos' own geotags (``lat_deg``/``lon_deg`` of the

@@ -97,6 +97,14 @@ _CAPTURE_FIELDS = (
 )
 
 
+# What a pose prior is taken to be worth where its writer left the sigmas out (the
+# contract makes them optional): standalone GNSS (eph 2-5 m, epv about twice that) and a
+# consumer autopilot's attitude (1-3 deg). One place for every consumer (pair search,
+# similarity, solver weights); the reader says in a warning that they were assumed.
+ASSUMED_POSITION_SIGMA_M = (5.0, 5.0, 10.0)
+ASSUMED_ATTITUDE_SIGMA_DEG = 2.0
+
+
 @dataclass(frozen=True)
 class CaptureRecord:
     """The pose prior of one photo (``wirescan.Capture``).
@@ -118,6 +126,17 @@ class CaptureRecord:
     attitude_age_ms: float | None = None
     fix_age_ms: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def position_sigma_or_assumed_m(self) -> tuple[float, float, float]:
+        """``position_sigma_m``, or :data:`ASSUMED_POSITION_SIGMA_M` where it is missing."""
+        return self.position_sigma_m or ASSUMED_POSITION_SIGMA_M
+
+    @property
+    def attitude_sigma_or_assumed_deg(self) -> float:
+        """``attitude_sigma_deg``, or :data:`ASSUMED_ATTITUDE_SIGMA_DEG` where it is
+        missing."""
+        return self.attitude_sigma_deg or ASSUMED_ATTITUDE_SIGMA_DEG
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
