@@ -12,6 +12,11 @@ Read from ``../shared/data`` (see its README for sources and licences):
   wire with a faint outline 2-3 px off it: closed (7x7) before thinning.
 - ``ttpla``: 8 TTPLA photos 3840x2160 (Apache-2.0), ``cable`` polygons; scored per cable
   (found or not) and per curve (on a cable or off every cable).
+- ``sim``: renders of the simulator's randomised scene family (``wirescan sim world
+  --random SEED``, seeds ``SIM_SEEDS``, all < 1000: the seeds choosing is allowed on),
+  ``SIM_PHOTOS_PER_SEED`` photos each at ``SIM_MEGAPIXELS`` with the wires kept as many
+  px wide as at full size; exact truth: each wire's centre line projected through the
+  true camera. Scored like TTPLA (wires found, curves off every wire) and as centre lines.
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ class Photo:
     two_edges: bool  # score curves as their two edges (PLDM) or centre lines
     cables: list[np.ndarray] = field(default_factory=list)  # TTPLA: thin mask per cable
     cable_mask: np.ndarray | None = None  # TTPLA: the union of the cable polygons
+    _distance: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def image(self) -> np.ndarray:
         return cv2.imread(str(self.path), cv2.IMREAD_COLOR)
@@ -50,11 +56,13 @@ class Photo:
         return TOLERANCE_FRAC * float(np.hypot(*self.gt.shape))
 
     def truth_distance(self) -> np.ndarray:
-        """Distance (px) from every pixel to the nearest ground-truth pixel (or cable)."""
-        target = self.cable_mask if self.cable_mask is not None else self.gt
-        if not target.any():
-            return np.full(target.shape, np.inf, np.float32)
-        return cv2.distanceTransform((~target).astype(np.uint8), cv2.DIST_L2, 5)
+        """Distance (px) from every pixel to the nearest ground-truth pixel (or cable);
+        kept after the first call (the nested folds ask for it hundreds of times)."""
+        if self._distance is None:
+            target = self.cable_mask if self.cable_mask is not None else self.gt
+            self._distance = np.full(target.shape, np.inf, np.float32) if not target.any() \
+                else cv2.distanceTransform((~target).astype(np.uint8), cv2.DIST_L2, 5)
+        return self._distance
 
 
 def pldm() -> list[Photo]:
@@ -134,8 +142,91 @@ def _thin_fast(mask: np.ndarray) -> np.ndarray:
     return out
 
 
-DATASETS = {"pldm": pldm, "mendeley": mendeley, "ttpla": ttpla}
+# 16 seeds x 2 photos: ~8 min of rendering once (cached), ~1 s of detection per photo; as many
+# photos as PLDM's 50 would take three times that on 2 shared cores
+SIM_SEEDS = tuple(range(16))
+SIM_PHOTOS_PER_SEED = 2  # at 1/3 and 2/3 of the survey
+SIM_MEGAPIXELS = 1.5  # between PLDM (0.2) and TTPLA's detection size (1.4 MP at 1600 px)
 
 
-def load(names: tuple[str, ...] = tuple(DATASETS)) -> list[Photo]:
+def sim(seeds: tuple[int, ...] = SIM_SEEDS) -> list[Photo]:
+    """Renders of the randomised family with their exact wire centre lines (cached)."""
+    out = []
+    for seed in seeds:
+        if seed >= 1000:
+            raise ValueError("seeds >= 1000 are kept for reporting, never a fold set")
+        for k in range(SIM_PHOTOS_PER_SEED):
+            path = CACHE / f"sim-{seed}-{k}-{SIM_MEGAPIXELS:g}.png"
+            truth = path.with_suffix(".npz")
+            if not (path.exists() and truth.exists()):
+                _render_seed(seed)
+            lines = np.load(truth)
+            shape = tuple(int(v) for v in lines["shape"])
+            cables = []
+            for key in sorted(k2 for k2 in lines.files if k2.startswith("wire")):
+                m = np.zeros(shape, np.uint8)
+                for poly in _split(lines[key]):
+                    cv2.polylines(m, [np.round(poly * 16).astype(np.int32)], False, 1, 1,
+                                  shift=4)
+                if m.sum() > 20:
+                    cables.append(m > 0)
+            gt = np.zeros(shape, bool)
+            for c in cables:
+                gt |= c
+            out.append(Photo("sim", f"{seed}-{k}", path, gt, False, cables, gt.copy()))
+    return out
+
+
+def _split(uv: np.ndarray) -> list[np.ndarray]:
+    """A projected wire's runs of visible points (NaN rows separate them)."""
+    bad = ~np.isfinite(uv).all(axis=1)
+    runs, cur = [], []
+    for ok, p in zip(~bad, uv):
+        if ok:
+            cur.append(p)
+        elif cur:
+            runs.append(np.array(cur))
+            cur = []
+    if cur:
+        runs.append(np.array(cur))
+    return [r for r in runs if len(r) >= 2]
+
+
+def _render_seed(seed: int) -> None:
+    from sim.random_scene import random_scene
+    from sim.render import Renderer
+    from sim.scene import cap_megapixels
+    from sim.trajectory import Trajectory
+    from sim.world import build_world
+    from sim.world_flight import camera_model
+
+    scene = cap_megapixels(random_scene(seed), SIM_MEGAPIXELS, keep_wire_px=True)
+    world = build_world(scene)
+    camera = camera_model(scene)
+    traj = Trajectory(world, scene.seed)
+    times = traj.photo_times_s
+    renderer = Renderer(world, camera)
+    CACHE.mkdir(parents=True, exist_ok=True)
+    for k in range(SIM_PHOTOS_PER_SEED):
+        pose = traj.camera_pose(times[(k + 1) * len(times) // (SIM_PHOTOS_PER_SEED + 1)])
+        img = renderer.render(pose)
+        lines = {}
+        for i, wire in enumerate(world.wires):
+            uv, front = camera.project(pose, wire.points_enu_m)
+            ok = front & np.isfinite(uv).all(axis=1)
+            ok &= (uv[:, 0] >= -0.5) & (uv[:, 0] <= camera.width - 0.5) & \
+                (uv[:, 1] >= -0.5) & (uv[:, 1] <= camera.height - 0.5)
+            lines[f"wire{i:03d}"] = np.where(ok[:, None], uv, np.nan)
+        path = CACHE / f"sim-{seed}-{k}-{SIM_MEGAPIXELS:g}.png"
+        cv2.imwrite(str(path), img)
+        np.savez(path.with_suffix(".npz"), shape=np.array(img.shape[:2]), **lines)
+
+
+DATASETS = {"pldm": pldm, "mendeley": mendeley, "ttpla": ttpla, "sim": sim}
+
+
+REAL = ("pldm", "mendeley", "ttpla")
+
+
+def load(names: tuple[str, ...] = REAL) -> list[Photo]:
     return [p for n in names for p in DATASETS[n]()]

@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from seg_datasets import CABLE_FOUND_FRAC, ON_WIRE_FRAC, Photo, load
+from seg_datasets import CABLE_FOUND_FRAC, ON_WIRE_FRAC, REAL, SIM_SEEDS, Photo, load
 
 from process.seg_confidence import MODEL_PATH, fit
 from process.seg_eval import best_f1, edges_map
@@ -43,36 +43,46 @@ REPORT_THRESHOLD = 0.5  # RidgeConfig.min_confidence: a curve more likely a wire
 L2 = 3.0  # the classifier's ridge penalty, chosen by the inner folds (see choose_l2)
 CACHE = Path("/tmp/wirescan-seg-bench")
 # which data chose what: printed with the results
-PROVENANCE = """constants and where they were chosen:
-  detector (sigmas, hysteresis percentiles, grouping tolerances; process/segment_ridge.py):
-      set by hand on PLDM and the simulator in earlier rounds, before these folds existed;
-      they are the same for every fold (not cross-validated)
-  local noise normalisation (segment_ridge noise_norm, window): --detector-cv chooses it
-      per outer fold from DETECTOR_GRID (on / off, window 0.009 or 0.018 x diagonal) on the
-      training folds only; the idea and its cap (3 x median response) came from one look at
-      how much of each TTPLA cable (all 8 photos) passed the thresholds, so TTPLA is not
-      fully unseen for it
+PROVENANCE = """constants and where they were chosen (folds: PLDM, mendeley-pl, TTPLA and the
+simulator's renders of seeds < 1000, each data set dealt round the folds):
+  detector (ridge scales, hysteresis percentiles, grouping distance, largest gap, candidate
+      length; process/segment_ridge.py): --detector-cv chooses one of DETECTOR_GRID per
+      outer fold on its training folds only (printed below with the inner scores); the
+      shipped RidgeConfig is the grid entry the same objective picks on all four sets
+      (printed as "all sets"); without --detector-cv they are the shipped values
+  detector constants outside the grid (link angle 25 deg, group angle 8 deg, min segment
+      12 px, coverage 0.35, residual 1.5 px, refine radius 4 px): set by hand on PLDM and
+      the simulator in earlier rounds, not cross-validated
+  local noise normalisation (segment_ridge noise_norm, window 0.009): chosen by the
+      previous round's --detector-cv in all 5 outer folds (against 0.018 and off); the idea
+      and its cap (3 x median response) came from one look at how much of each TTPLA cable
+      (all 8 photos) passed the thresholds, so TTPLA is not fully unseen for it
   curve features (process/seg_features.py) are measurements, no thresholds: which ones to
-      measure was chosen by looking at curves in all three sets (outer_ratio and side_sat
-      after the held-back confidences of all 8 TTPLA photos: the dark gap between two
-      yellow lines on 04_585 at p 0.77); the outer band's width (2 x the curve's width) is
-      a double yellow line's geometry, not fitted
-  classifier coefficients (process/seg_confidence.py): fitted on the training folds only
+      measure was chosen by looking at curves in all three real sets (outer_ratio and
+      side_sat after the held-back confidences of all 8 TTPLA photos; side_texture and
+      width_cv after the thick dark cables on sky of TTPLA 53_00231); the outer band's
+      width (2 x the curve's width) is a double yellow line's geometry, not fitted
+  classifier coefficients (process/seg_confidence.py): fitted on the training folds only,
+      each data set weighing alike
   classifier L2 penalty: chosen inside the training folds (inner 4-fold split)
-  candidate length 0.15 x diagonal (segment_ridge min_length_frac; was 0.25): compared on
-      folds 1-4 only, for the share of TTPLA cables among the candidates
   report threshold 0.5: not tuned (a calibrated probability: more likely a wire than not)
   match tolerance 0.0075 x diagonal, cable found at >= 50 % of its centre line, curve on a
       wire at >= 50 % of its points: the benchmark's and this bench's definitions"""
 
 
 # The detector settings chosen by cross-validation: each outer fold picks one of these on
-# its training folds only (held-out F of an inner 4-fold split, see choose_detector), and
-# is scored with its pick. The first entry is the shipped RidgeConfig's defaults.
+# its training folds only (held-out objective of an inner 4-fold split, see
+# nested_detector), and is scored with its pick. The first entry is the shipped
+# RidgeConfig's defaults; every other entry changes one constant (a coordinate grid: a full
+# product of 7 constants would be 100+ detection passes, 3 min each on 2 shared cores).
 DETECTOR_GRID: dict[str, dict] = {
-    "local 0.009": {},  # the shipped default: noise_norm on, window 0.009 x diagonal
-    "local 0.018": {"noise_window_frac": 0.018},
-    "raw only": {"noise_norm": False},  # the detector before this round
+    "shipped": {},  # sigmas 1.0/1.6/2.6, hysteresis 90/98, grouping 3 px, length 0.15
+    "sigma+4.2": {"sigmas_px": (1.0, 1.6, 2.6, 4.2)},  # thick cables near the camera
+    "hyst 85/97": {"low_percentile": 85.0, "high_percentile": 97.0},
+    "hyst 93/99": {"low_percentile": 93.0, "high_percentile": 99.0},
+    "group 5px": {"group_distance_px": 5.0},
+    "gap 0.25": {"max_gap_frac": 0.25},  # pieces linked across a pole's clutter
+    "length 0.10": {"min_length_frac": 0.10},  # short dead-end spans
 }
 
 
@@ -97,29 +107,44 @@ def candidates(photos: list[Photo], overrides: dict | None = None) -> list[dict]
     key = hashlib.sha1(repr(candidate_config(overrides)).encode() + b"".join(
         (src / f).read_bytes() for f in ("segment_ridge.py", "seg_features.py", "segment.py")
     )).hexdigest()[:12]
-    path = CACHE / f"candidates-{key}.pkl"
-    if path.exists():
-        cached = pickle.loads(path.read_bytes())
-        if [c["name"] for c in cached] == [f"{p.dataset}/{p.name}" for p in photos]:
-            return [{**c, "photo": p} for c, p in zip(cached, photos)]
     out = []
-    for p in photos:
-        img = p.image()
-        t = time.perf_counter()
-        wires = segment(img, candidate_config(overrides))
-        seconds = time.perf_counter() - t
-        dist = p.truth_distance()
-        for wi in wires.wires:
-            wi.extra["on_truth"] = on_truth_frac(p, dist, wi.points_px, wi.width_px)
-        wires.strength = None  # not needed here; 8 MB a 4K photo
-        out.append({"name": f"{p.dataset}/{p.name}", "photo": p, "wires": wires,
-                    "seconds": seconds})
-        print(f"  {p.dataset} {p.name}: {len(wires.wires)} candidates ({seconds:.2f} s)",
-              file=sys.stderr, flush=True)
-    CACHE.mkdir(parents=True, exist_ok=True)
-    path.write_bytes(pickle.dumps([{k: v for k, v in it.items() if k != "photo"}
-                                   for it in out]))
+    for ds in dict.fromkeys(p.dataset for p in photos):  # one cache file per data set
+        these = [p for p in photos if p.dataset == ds]
+        path = CACHE / f"candidates-{key}-{ds}.pkl"
+        cached = _cached(path, these) or _cached(CACHE / f"candidates-{key}.pkl", these)
+        if cached is None:
+            cached = [_detect_one(p, overrides) for p in these]
+            CACHE.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(pickle.dumps([{k: v for k, v in it.items() if k != "photo"}
+                                           for it in cached]))
+        out += cached
     return out
+
+
+def _cached(path: Path, photos: list[Photo]) -> list[dict] | None:
+    """The cached candidates of ``photos`` in ``path`` (a file of one data set, or of an
+    earlier run's three sets together), None when absent."""
+    if not path.exists():
+        return None
+    by_name = {c["name"]: c for c in pickle.loads(path.read_bytes())}
+    names = [f"{p.dataset}/{p.name}" for p in photos]
+    if not all(n in by_name for n in names):
+        return None
+    return [{**by_name[n], "photo": p} for n, p in zip(names, photos)]
+
+
+def _detect_one(p: Photo, overrides: dict | None) -> dict:
+    img = p.image()
+    t = time.perf_counter()
+    wires = segment(img, candidate_config(overrides))
+    seconds = time.perf_counter() - t
+    dist = p.truth_distance()
+    for wi in wires.wires:
+        wi.extra["on_truth"] = on_truth_frac(p, dist, wi.points_px, wi.width_px)
+    wires.strength = None  # not needed here; 8 MB a 4K photo
+    print(f"  {p.dataset} {p.name}: {len(wires.wires)} candidates ({seconds:.2f} s)",
+          file=sys.stderr, flush=True)
+    return {"name": f"{p.dataset}/{p.name}", "photo": p, "wires": wires, "seconds": seconds}
 
 
 def _rows(items: list[dict]) -> tuple[list[dict], np.ndarray]:
@@ -252,11 +277,11 @@ def report(photos: list[Photo], preds: list[Wires2D], threshold: float, ods: boo
         two = photos[idx[0]].two_edges
         pairs = [(preds[i], photos[i].gt) for i in idx]
         row: dict = {}
-        if ods or ds != "ttpla":  # the objective's TTPLA term is the cable count alone
+        if ods or not photos[idx[0]].cables:  # the objective's term there: the cable count
             row["fixed"] = best_f1(pairs, np.array([threshold]), two)
             row["ods"] = best_f1(pairs, np.linspace(0.0, 0.95, 20), two) if ods \
                 else row["fixed"]
-        if ds == "ttpla":
+        if photos[idx[0]].cables:  # TTPLA and the simulator: per cable, per curve
             found = labelled = curves = off = 0
             worst = 0
             for i in idx:
@@ -288,10 +313,10 @@ def ttpla_counts(photo: Photo, wires: Wires2D) -> tuple[int, int]:
     return found, off
 
 
-def reliability(items: list[dict], preds: list[Wires2D], bins: int = 10) -> list[tuple]:
+def reliability(preds: list[Wires2D], bins: int = 10) -> list[tuple]:
     p = np.array([w.confidence for wires in preds for w in wires.wires])
-    y = np.array([w.extra["on_truth"] >= ON_WIRE_FRAC for it in items
-                  for w in it["wires"].wires], float)
+    y = np.array([w.extra["on_truth"] >= ON_WIRE_FRAC for wires in preds for w in wires.wires],
+                 float)
     rows = []
     edges = np.linspace(0, 1, bins + 1)
     for a, b in zip(edges[:-1], edges[1:]):
@@ -383,6 +408,8 @@ def main() -> None:
     ap.add_argument("--sim", type=int, default=4, metavar="N",
                     help="photos from N random simulator scenes (0: none)")
     ap.add_argument("--sim-first-seed", type=int, default=1001)
+    ap.add_argument("--no-sim-folds", action="store_true",
+                    help="leave the simulator's renders (seeds < 1000) out of the fold sets")
     ap.add_argument("--detector-cv", action="store_true",
                     help="also choose the detector setting (DETECTOR_GRID) per outer fold on its "
                     "training folds (detects every photo once per setting; cached)")
@@ -390,7 +417,7 @@ def main() -> None:
                     help="fit the shipped classifier on all three sets, write "
                     "process/seg_confidence.json")
     args = ap.parse_args()
-    photos = load()
+    photos = load(REAL + (() if args.no_sim_folds else ("sim",)))
     items = candidates(photos)
     print(PROVENANCE)
     heuristic = [dataclasses.replace(it["wires"], wires=[
@@ -416,25 +443,27 @@ def main() -> None:
                                                                    REPORT_THRESHOLD))
         whole = {name: objective(photos, held_back(its, groups, L2))
                  for name, its in by_setting.items()}
-        print("  all three sets (what the shipped default is chosen on): " +
+        print("  all sets (what the shipped default is chosen on): " +
               "  ".join(f"{k} {v:.3f}" for k, v in whole.items()) +
               f" -> {max(whole, key=lambda k: whole[k])}")
         for g in np.unique(groups):
             print(f"  fold {g} scored with: {chosen[int(g)][0]}")
     f0 = np.flatnonzero(groups == 0)
-    print_table("default, fold 0 alone (the candidate length was compared on folds 1-4 only; "
-                "the local normalisation and the outer_ratio/side_sat features were designed "
-                "looking at all 8 TTPLA photos, fold 0 among them)",
+    print_table("default (shipped detector), fold 0 alone (the local normalisation and the "
+                "outer_ratio/side_sat/side_texture/width_cv features were designed looking at "
+                "all 8 TTPLA photos, fold 0 among them)",
                 report([photos[i] for i in f0], [preds[i] for i in f0], REPORT_THRESHOLD))
-    print("\nreliability on the held-back folds (confidence bin: curves, mean confidence, "
+    trusted = nested if args.detector_cv else preds
+    print("\nreliability on the held-back folds" + (" (detector and classifier chosen there)"
+          if args.detector_cv else "") + " (confidence bin: curves, mean confidence, "
           "fraction that are wires)")
-    for r in reliability(items, preds):
+    for r in reliability(trusted):
         if r[0] == "brier":
             print(f"  Brier score {r[1]:.3f}")
         else:
             print(f"  {r[0]:.1f}-{r[1]:.1f}: {r[2]:5d}  {r[3]:.2f}  {r[4]:.2f}")
-    ds_groups = np.array([["pldm", "mendeley", "ttpla"].index(it["photo"].dataset)
-                          for it in items])
+    names = sorted({it["photo"].dataset for it in items})
+    ds_groups = np.array([names.index(it["photo"].dataset) for it in items])
     print_table("default, each data set left out of training altogether",
                 report(photos, held_back(items, ds_groups), REPORT_THRESHOLD))
     if not args.no_paper:
@@ -450,7 +479,7 @@ def main() -> None:
             print(f"{m:10s} wires in view {true}, found {found}, curves off every wire {false}"
                   f" ({n} photos)")
     secs = {ds: np.mean([it["seconds"] for it in items if it["photo"].dataset == ds])
-            for ds in ("pldm", "mendeley", "ttpla")}
+            for ds in dict.fromkeys(p.dataset for p in photos)}
     print("\ncandidate detection, mean seconds per photo: " +
           ", ".join(f"{k} {v:.2f}" for k, v in secs.items()))
     if not args.no_speed:
@@ -465,7 +494,9 @@ def main() -> None:
         y = _rows(items)[1]
         l2 = choose_l2(items)
         meta = {"trained_on": "PLD-UAV PLDM test (50), mendeley-pl (80; CC BY 4.0), TTPLA "
-                "samples (8; Apache-2.0): every candidate curve, label = half its points "
+                "samples (8; Apache-2.0)" + ("" if args.no_sim_folds else
+                f", simulator renders (sim world --random, seeds {SIM_SEEDS[0]}-"
+                f"{SIM_SEEDS[-1]})") + ": every candidate curve, label = half its points "
                 "within 0.0075 x diagonal of the truth; each data set weighted alike",
                 "by": "bench/segmentation.py --train", "l2": l2, "curves": len(y),
                 "wires": int(y.sum())}

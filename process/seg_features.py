@@ -21,7 +21,15 @@ feed the curve classifier (``seg_confidence``); the names say what each measures
 - the dark gap between two painted lines (a double yellow line) or the bright one between
   two dark seams is a "line" only against its painted neighbours: further out (past the
   sides, ``outer_ratio``) the road has the gap's own level, where a wire still differs
-  from the ground beyond; and its sides are saturated paint (``side_sat``).
+  from the ground beyond; and its sides are saturated paint (``side_sat``);
+- paint lies on the ground and has the ground's texture on both sides (asphalt, grass);
+  a cable seen against the sky has smooth sky on both sides, however thick it is
+  (``side_texture``: the sides' grey-level spread, the smoother side's, in grey levels
+  over 255, log scale); a thick cable near the camera is thick *and* smooth-sided, a
+  painted line thick and textured-sided, so width alone need not count against a curve;
+- a cable keeps one width along its length (``width_cv``: the spread of the width
+  measured profile by profile, over its median); a painted line's paint wears and a
+  kerb's shadow comes and goes.
 """
 
 from __future__ import annotations
@@ -34,7 +42,7 @@ from .wires2d import Wire2D, normals_of
 MEASURED = ("length_frac", "span_frac", "coverage", "rms_rel", "sag_frac", "snr", "contrast",
            "step_ratio", "steady", "width_rel", "width_growth", "sat_excess", "brightness",
            "texture_asym", "parallel", "polarity", "heuristic", "side_var", "plateau",
-           "outer_ratio", "side_sat")
+           "outer_ratio", "side_sat", "side_texture", "width_cv")
 MAX_SAMPLES = 256  # profiles per curve: enough for medians, cheap at 6000x4000
 
 
@@ -157,4 +165,8 @@ def curve_features(gray: np.ndarray, color: np.ndarray | None, wire: Wire2D,
         "plateau": float(np.median(width80_i / np.maximum(width_i, 0.25))),
         "outer_ratio": float(np.clip(outer_ratio, -3.0, 3.0)),
         "side_sat": side_sat / 255.0,
+        # sl, sr carry + 1 grey level (JPEG's quantisation floor): a flat sky is not log(0)
+        "side_texture": float(np.log(np.median(np.minimum(sl, sr)) / 255.0)),
+        "width_cv": float(np.median(np.abs(width_i - np.median(width_i))) /
+                          (np.median(width_i) + 0.5)),
     }

@@ -118,3 +118,33 @@ def test_the_gap_between_two_painted_lines_is_no_wire_further_out() -> None:
     f_wire = _features(wire, _horizontal(199.5, 4.0, -1))
     assert f_gap["outer_ratio"] < 0.3, f_gap  # measured 0.09
     assert f_wire["outer_ratio"] > 0.8, f_wire  # measured 1.0
+
+
+def test_a_thick_cable_on_sky_has_smooth_sides_and_paint_on_asphalt_does_not() -> None:
+    """Same width, same contrast: a thick dark cable against a flat sky and a dark painted
+    stripe on textured asphalt differ in the texture beside them (``side_texture``), so
+    width alone need not count against the cable."""
+    sky = np.full((H, W), 200.0, np.float32) + np.random.default_rng(1).normal(0, 0.5, (H, W))
+    sky[196:204] -= 120  # an 8 px cable
+    rng = np.random.default_rng(2)
+    asphalt = 200 + rng.normal(0, 16, (H, W)).astype(np.float32)  # 4.5 grey levels once blurred
+    asphalt[196:204] -= 120
+    f_cable = _features(cv2.GaussianBlur(sky, (0, 0), 1.0), _horizontal(199.5, 8.0))
+    f_paint = _features(cv2.GaussianBlur(asphalt, (0, 0), 1.0), _horizontal(199.5, 8.0))
+    assert abs(f_cable["width_rel"] - f_paint["width_rel"]) < 0.2 * f_cable["width_rel"]
+    # the sky's spread is the + 1 grey-level floor; asphalt's at least twice that
+    assert f_paint["side_texture"] > f_cable["side_texture"] + np.log(2.0)
+    assert f_cable["width_cv"] < 0.1
+
+
+def test_worn_paint_varies_in_width_and_a_cable_does_not() -> None:
+    img = _ground()
+    cable = img.copy()
+    cable[197:203] -= 60
+    worn = img.copy()
+    for x0 in range(0, W, 40):  # the stripe is 6 px wide, then worn down to 2 px
+        worn[197:203, x0:x0 + 20] -= 60
+        worn[199:201, x0 + 20:x0 + 40] -= 60
+    f_cable = _features(cv2.GaussianBlur(cable, (0, 0), 0.8), _horizontal(199.5, 6.0))
+    f_worn = _features(cv2.GaussianBlur(worn, (0, 0), 0.8), _horizontal(199.5, 6.0))
+    assert f_worn["width_cv"] > 2 * f_cable["width_cv"] + 0.1
