@@ -432,8 +432,8 @@ def align(result: SfmResult, priors: dict[int, CaptureRecord], cfg: SfmConfig
                                                                 1e-12)))
     H = ((s0 * A) * w[:, None]).T @ B  # sum w a b^T, a in metres
     for s in seqs:
-        g = priors[s].gravity_camera
-        if g is None:
+        g = priors[s].gravity_or_from_attitude_camera  # a straight pass needs it: the
+        if g is None:  # centres alone leave the roll about the path free (96 deg seen)
             continue
         sigma_g = np.radians(max(priors[s].attitude_sigma_or_assumed_deg, 0.01))
         g_sfm = result.poses[s].R_enu_camera @ np.asarray(g, float)
@@ -456,7 +456,7 @@ def _apply(result: SfmResult, sim: Similarity) -> None:
 def _check_vertical(result: SfmResult, priors: dict[int, CaptureRecord]) -> None:
     errs = []
     for seq, pose in result.poses.items():
-        g = priors.get(seq).gravity_camera if seq in priors else None
+        g = priors[seq].gravity_or_from_attitude_camera if seq in priors else None
         if g is not None:
             down = pose.R_enu_camera @ np.asarray(g, float)
             errs.append(np.degrees(np.arccos(np.clip(-down[2], -1, 1))))

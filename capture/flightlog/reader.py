@@ -36,8 +36,15 @@ from ..errors import (
 from ..geo import EnuFrame
 from . import contract, foxglove
 from .messages import Decoders, image_fields, log_message, scan_messages
-from .records import (ASSUMED_ATTITUDE_SIGMA_DEG, ASSUMED_POSITION_SIGMA_M, Calibration,
-                      CameraMount, CaptureRecord, LogMessage, Origin)
+from .records import (
+    ASSUMED_ATTITUDE_SIGMA_DEG,
+    ASSUMED_POSITION_SIGMA_M,
+    Calibration,
+    CameraMount,
+    CaptureRecord,
+    LogMessage,
+    Origin,
+)
 from .recovery import Recovery, make_recovery
 from .scan import Damage, ScanEnd
 

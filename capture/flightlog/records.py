@@ -138,6 +138,20 @@ class CaptureRecord:
         missing."""
         return self.attitude_sigma_deg or ASSUMED_ATTITUDE_SIGMA_DEG
 
+    @property
+    def gravity_or_from_attitude_camera(self) -> tuple[float, float, float] | None:
+        """``gravity_camera``, or where a writer left it out (the contract makes it
+        optional) the down direction of the prior's own attitude, which is what gravity in
+        the camera is "from the attitude"; None for a prior that has no attitude."""
+        if self.gravity_camera is not None:
+            return self.gravity_camera
+        if self.extra.get("no_attitude"):
+            return None
+        from ..rotations import quat_to_matrix
+
+        down = quat_to_matrix(self.q_enu_camera_xyzw).T @ np.array([0.0, 0.0, -1.0])
+        return tuple(float(v) for v in down)  # type: ignore[return-value]
+
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
         for name in _CAPTURE_FIELDS:
