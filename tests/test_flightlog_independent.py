@@ -21,7 +21,9 @@ from capture.flightlog import FlightLog
 T = 1_700_000_000_000_000_000
 
 
-def write_minimal(path: Path) -> bytes:
+def write_minimal(path: Path, image_sequence=lambda seq: seq) -> bytes:
+    """Two photos (seq 7, 8) with their captures; ``image_sequence``: the MCAP sequence
+    the writer gives each image (the contract: the photo's seq)."""
     img = np.full((60, 80, 3), 200, np.uint8)
     cv2.line(img, (0, 30), (79, 25), (20, 20, 20), 2)
     jpeg = cv2.imencode(".jpg", img)[1].tobytes()
@@ -51,7 +53,7 @@ def write_minimal(path: Path) -> bytes:
             msg = CompressedImage(frame_id="camera", format="jpeg", data=jpeg)
             msg.timestamp.FromNanoseconds(stamp)
             w.add_message(img_ch, log_time=stamp, data=msg.SerializeToString(),
-                          publish_time=stamp, sequence=seq)
+                          publish_time=stamp, sequence=image_sequence(seq))
             cap = {"seq": seq, "stamp_ns": stamp, "position_enu_m": [seq, 0, 2],
                    "q_enu_camera_xyzw": [0, 0, 0, 1], "their_own_field": "kept"}
             w.add_message(cap_ch, log_time=stamp, data=json.dumps(cap).encode(),
@@ -86,3 +88,23 @@ def test_minimal_foreign_log_reads_back(tmp_path: Path) -> None:
     result = run_cli("inspect", str(path))
     assert result.returncode == 0, result.stderr
     assert "Photos: 2 (seq 7..8), 2 with pose prior, 2 decode" in result.stdout
+
+
+def test_images_numbered_otherwise_join_their_captures_on_the_timestamp(tmp_path: Path
+                                                                        ) -> None:
+    """A writer that leaves the images' MCAP sequence 0 (the mcap writer's default) or
+    counts them on its own: each photo still gets its capture, numbered by its seq."""
+    for name, numbering in (("zero", lambda seq: 0), ("own-count", lambda seq: seq - 6)):
+        path = tmp_path / f"{name}.mcap"
+        write_minimal(path, numbering)
+        log = FlightLog.open(path)
+        photos = list(log.iter_photos())
+        assert [p.seq for p in photos] == [7, 8], name
+        assert [p.seq for p in log.photos] == [7, 8], name
+        assert all(p.capture is not None and p.capture.seq == p.seq for p in photos), name
+        said = [w for w in log.warnings if "MCAP sequence numbers" in w]
+        assert len(said) == 1 and "2 photo(s) joined" in said[0], (name, log.warnings)
+        assert not any("no capture record" in w for w in log.warnings), name
+    # as the contract has it: nothing renumbered, nothing said
+    write_minimal(tmp_path / "ok.mcap")
+    assert not any("MCAP sequence" in w for w in FlightLog.open(tmp_path / "ok.mcap").warnings)

@@ -143,6 +143,9 @@ class FlightLog:
         self.unreadable_photos: list[tuple[int, str]] = []
         self._damaged_metadata: dict[str, dict[str, str]] = {}
         self._captures_by_key: dict[tuple[int, int], CaptureRecord] = {}
+        # (the image message's MCAP sequence, its stamp) -> the photo's seq, where a
+        # writer's sequence numbers are not the photos' seq (see _renumber_photos)
+        self._photo_seq: dict[tuple[int, int], int] = {}
 
     # ------------------------------------------------------------------ opening
     @classmethod
@@ -322,7 +325,47 @@ class FlightLog:
                 self.path, f"flight log version {version} is not supported by this wirescan "
                 f"(it reads version {contract.MAJOR_VERSION}); update wirescan")
 
+    def _renumber_photos(self) -> None:
+        """The contract numbers each image by its MCAP ``sequence`` (= its capture's
+        seq); a writer that leaves it 0 (the mcap writer's default) or counts on its own
+        would leave every photo without its prior, or several photos under one seq.
+        There a photo takes the seq of the one capture record of its exact timestamp,
+        and a photo with none a free number in time order; said in a warning."""
+        keys = [(p.seq, p.stamp_ns) for p in self.photos]
+        captured = {(c.seq, c.stamp_ns) for c in self.captures}
+        if len({k[0] for k in keys}) == len(keys) and all(k in captured for k in keys):
+            return
+        by_stamp: dict[int, list[CaptureRecord]] = {}
+        for c in self.captures:
+            by_stamp.setdefault(c.stamp_ns, []).append(c)
+        joined = sum(1 for k in keys if k not in captured and len(by_stamp.get(k[1], [])) == 1)
+        duplicated = len({k[0] for k in keys}) < len(keys)
+        if not joined and not duplicated:
+            return  # photos that simply have no capture: _join_and_warn says so
+        new: dict[tuple[int, int], int] = {}
+        for k in keys:
+            one = by_stamp.get(k[1], [])
+            new[k] = one[0].seq if k in captured or len(one) == 1 else k[0]
+        values = list(new.values())
+        if len(set(values)) < len(values):  # still not one seq per photo: time order
+            taken = {c.seq for c in self.captures}
+            free = (n for n in range(len(keys) + len(taken) + 1) if n not in taken)
+            seen: set[int] = set()
+            for k in sorted(new, key=lambda k: k[1]):
+                if new[k] in seen or (k not in captured and len(by_stamp.get(k[1], [])) != 1):
+                    new[k] = next(free)
+                seen.add(new[k])
+        self._photo_seq = new
+        self.photos = [PhotoRef(new[(p.seq, p.stamp_ns)], p.stamp_ns, p.format, p.size_bytes)
+                       for p in self.photos]
+        self.warnings.append(
+            f"the images' MCAP sequence numbers are not the photos' seq ("
+            + ("several photos share one; " if duplicated else "")
+            + f"{joined} photo(s) joined to their capture record on the timestamp alone): "
+            "each photo numbered by its capture record's seq, or in time order without one")
+
     def _join_and_warn(self) -> None:
+        self._renumber_photos()
         self._captures_by_key = {(c.seq, c.stamp_ns): c for c in self.captures}
         photo_keys = {(p.seq, p.stamp_ns) for p in self.photos}
         for p in self.photos:
@@ -508,7 +551,8 @@ class FlightLog:
                 stamp, fmt, data = image_fields(m.data, m.publish_time_ns)
             except ValueError:
                 continue
-            yield Photo(m.sequence, stamp, fmt, data, index.get((m.sequence, stamp)), self.path)
+            seq = self._photo_seq.get((m.sequence, stamp), m.sequence)
+            yield Photo(seq, stamp, fmt, data, index.get((seq, stamp)), self.path)
 
 
 def _ranges(values: list[int]) -> str:
