@@ -82,8 +82,8 @@ def test_minimal_foreign_log_reads_back(tmp_path: Path) -> None:
     from capture.flightlog.records import ASSUMED_POSITION_SIGMA_M
     assert photos[1].capture.position_sigma_or_assumed_m == ASSUMED_POSITION_SIGMA_M
     assert [w for w in log.warnings if "no position_sigma_m" in w] == [
-        "2 of 2 capture records have no position_sigma_m (seq 7-8): taken as 5/5/10 m "
-        "(standalone GNSS)"]
+        ("2 of 2 capture records have no position_sigma_m (seq 7-8): taken as 5/5/10 m "
+         "(standalone GNSS)")]
     assert sum("no attitude_sigma_deg" in w for w in log.warnings) == 1
     result = run_cli("inspect", str(path))
     assert result.returncode == 0, result.stderr

@@ -359,7 +359,7 @@ class FlightLog:
         self.photos = [PhotoRef(new[(p.seq, p.stamp_ns)], p.stamp_ns, p.format, p.size_bytes)
                        for p in self.photos]
         self.warnings.append(
-            f"the images' MCAP sequence numbers are not the photos' seq ("
+            "the images' MCAP sequence numbers are not the photos' seq ("
             + ("several photos share one; " if duplicated else "")
             + f"{joined} photo(s) joined to their capture record on the timestamp alone): "
             "each photo numbered by its capture record's seq, or in time order without one")
