@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from process.clearance import CELL_RADIUS_M, Surface, wire_clearance
 from process.reconstruct import ProcessError, reconstruct
 from sim.scene import cap_megapixels, load_scene
-from sim.truth_surface import photos_seeing, true_clearance, true_surface, true_tops
+from sim.truth_surface import photos_seeing, true_clearance, true_surface_normals, true_tops
 from sim.world import build_world
 from sim.world_flight import simulate_world_flight
 
@@ -76,7 +76,8 @@ def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = Fals
 
         t_dense = time.monotonic()
         ds = dense_surface(rec)
-        sfm = Surface("dense stereo", ds.points_enu, photos=ds.photos, sigma_m=ds.sigma_m)
+        sfm = Surface("dense stereo", ds.points_enu, photos=ds.photos, sigma_m=ds.sigma_m,
+                      behind_enu_m=ds.behind_enu_m)
         dense_note = {"pairs_used": ds.pairs_used, "pairs_skipped": ds.pairs_skipped[:3],
                       "dense_seconds": round(time.monotonic() - t_dense, 1)}
     else:
@@ -99,11 +100,11 @@ def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = Fals
         here = to_truth(wc.points_enu)
         lo = here[:, :2].min(axis=0) - CELL_RADIUS_M - 1
         hi = here[:, :2].max(axis=0) + CELL_RADIUS_M + 1
-        surface = true_surface(world, lo, hi)
+        surface, normals = true_surface_normals(world, lo, hi)
         true = true_clearance(here, tpts, surface)
         ours_over_true = true_clearance(here, here, surface)  # our wire, the true surface
         tops = true_tops(here, tpts, surface)
-        seen_by = photos_seeing(tops, truth["photos"], truth["camera"], surface)
+        seen_by = photos_seeing(tops, truth["photos"], truth["camera"], surface, normals)
         wire_dz = here[:, 2] - tpts[cKDTree(tpts[:, :2]).query(here[:, :2])[1], 2]
         rows.append((wc, true, ours_over_true, seen_by, wire_dz))
     out = {"scene": scene.name, "surface": sfm.name, "wires": len(rec.wires),
@@ -130,7 +131,8 @@ def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = Fals
         return {"p50": round(float(np.percentile(e, 50)), 3),
                 "p95": round(float(np.percentile(e, 95)), 3), "max": round(float(e.max()), 3)}
 
-    flag = np.isfinite(v) & (v - sg < thr)
+    maybe = np.concatenate([r[0].possible_m for r in rows])  # a seen object's reach
+    flag = np.isfinite(v) & ((v - sg < thr) | (np.nan_to_num(maybe, nan=np.inf) < thr))
     return {**out, "metres": len(v), "seen_by_2_photos": int(seen2.sum()),
             "measured": int(measured.sum()), "measured_of_seen": int(m.sum()),
             "measured_fraction_of_seen": round(float(m.sum() / max(seen2.sum(), 1)), 3),

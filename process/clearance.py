@@ -52,6 +52,10 @@ class Surface:
     # that found it; SfM points: 2, at least, by construction); None: not from photos
     photos: np.ndarray | None = None
     sigma_m: np.ndarray | None = None  # per point: its own vertical sigma (dense stereo)
+    # per point, (N, 3) horizontal: how far the object seen there may reach behind it,
+    # away from the camera, unseen (dense stereo: a crown's silhouette hides its back);
+    # a cell that only this reach touches has its top from it (``hidden``)
+    behind_enu_m: np.ndarray | None = None
 
 
 @dataclass
@@ -70,6 +74,11 @@ class WireClearance:
     # per metre: the share of the 2 m cell's 0.5 m squares holding a surface point: where
     # it is low the photos saw part of what lies under the wire there
     cell_coverage: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # per metre: a seen object beside the cell may reach into it unseen, higher than what
+    # was seen in it (``possible_m``: the clearance possibly this low, an upper bound of
+    # the surface; its violations are possible, never certain)
+    hidden: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    possible_m: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def min_vertical_m(self) -> float | None:
@@ -96,6 +105,8 @@ class WireClearance:
                 "cell_coverage": arr(self.cell_coverage, 2),
                 "seen_by_photos": None if len(self.photos) and self.photos.max() < 0
                 else [int(x) for x in self.photos],
+                "possible_vertical_m": arr(self.possible_m) if len(self.possible_m)
+                else None,
                 "violations": self.violations}
 
 
@@ -135,21 +146,43 @@ def wire_clearance(wire_id: int, wire: WireResult, surface: Surface,
     vert, short, sig = (np.full(n, np.nan) for _ in range(3))
     seen = np.full(n, -1 if surface.photos is None else 0, int)
     cover = np.zeros(n)
+    hidden = np.zeros(n, bool)
+    possible = np.full(n, np.nan)
     sp = surface.points_enu
+    behind = surface.behind_enu_m
+    reach = float(np.max(np.linalg.norm(behind, axis=1))) if behind is not None and len(
+        behind) else 0.0
     if len(sp):
         tree2 = cKDTree(sp[:, :2])
         for i, p in enumerate(pts):
-            idx = np.asarray(tree2.query_ball_point(p[:2], CELL_RADIUS_M), int)
+            idx = np.asarray(tree2.query_ball_point(p[:2], CELL_RADIUS_M + reach), int)
             if len(idx) < MIN_POINTS:
                 continue
+            off = sp[idx, :2] - p[:2]
+            seen_in = np.hypot(off[:, 0], off[:, 1]) <= CELL_RADIUS_M
+            in_cell = seen_in.copy()
+            if reach > 0:  # the point's reach behind it passes within the cell
+                in_cell |= _segment_distance(off, behind[idx, :2]) <= CELL_RADIUS_M
+            idx, seen_in = idx[in_cell], seen_in[in_cell]
             cell = sp[idx]
-            under = cell[cell[:, 2] < p[2]]
-            if len(under) < MIN_POINTS:
+            is_under = cell[:, 2] < p[2]
+            if np.sum(is_under & seen_in) < MIN_POINTS:
                 continue
+            # what an object seen beside the cell may hide in it: the clearance possibly
+            # this low (an upper bound of the surface, not a measurement)
+            reach_top = cell[is_under & ~seen_in, 2]
+            if len(reach_top) and reach_top.max() > cell[is_under & seen_in, 2].max():
+                possible[i] = p[2] - float(reach_top.max())
+                hidden[i] = True
+            idx, cell = idx[seen_in], cell[seen_in]
+            is_under = cell[:, 2] < p[2]
+            under = cell[is_under]
             order = np.argsort(under[:, 2])
             top = under[order[-MIN_POINTS:], 2]
             vert[i] = p[2] - top[-1]
-            top_index = idx[cell[:, 2] < p[2]][order[-1]]
+            if not hidden[i]:
+                possible[i] = vert[i]
+            top_index = idx[is_under][order[-1]]
             if surface.photos is not None:
                 seen[i] = int(surface.photos[top_index])
             short[i] = float(np.min(np.linalg.norm(under - p, axis=1)))
@@ -161,10 +194,18 @@ def wire_clearance(wire_id: int, wire: WireResult, surface: Surface,
                 sig_s = max(sig_s, float(surface.sigma_m[top_index]))
             sig[i] = np.hypot(sig_w[i] if np.isfinite(sig_w[i]) else 0.0, sig_s)
     wc = WireClearance(wire_id, surface.name, s, pts, vert, short, sig, photos=seen,
-                       cell_coverage=cover)
+                       cell_coverage=cover, hidden=hidden, possible_m=possible)
     if minimum_m is not None:
         wc.violations = violations(wc, minimum_m)
     return wc
+
+
+def _segment_distance(offsets: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """Distance from the origin to each segment [offset, offset + reach] (2D)."""
+    rr = np.einsum("ij,ij->i", reach, reach)
+    t = np.clip(-np.einsum("ij,ij->i", offsets, reach) / np.maximum(rr, 1e-12), 0.0, 1.0)
+    q = offsets + t[:, None] * reach
+    return np.hypot(q[:, 0], q[:, 1])
 
 
 COVER_SQUARE_M = 0.5  # the squares the cell's coverage is counted in (2 dense voxels)
@@ -188,7 +229,9 @@ def violations(wc: WireClearance, minimum_m: float) -> list[dict]:
     ``certain`` when the stretch's lowest metre is below it by more than one sigma."""
     out: list[dict] = []
     v, sg = wc.vertical_m, np.nan_to_num(wc.sigma_m)
-    below = np.isfinite(v) & (v - sg < minimum_m)
+    maybe = wc.possible_m if len(wc.possible_m) == len(v) else v
+    below = np.isfinite(v) & ((v - sg < minimum_m) | (np.nan_to_num(maybe, nan=np.inf)
+                                                     < minimum_m))
     i = 0
     while i < len(v):
         if not below[i]:

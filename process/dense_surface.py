@@ -58,6 +58,14 @@ MAX_PAIRS = 40  # ~1-2 s each: a minute of stereo at most
 # SGBM's cost is pixels x disparities: a pair whose depth range needs more is matched at
 # a smaller size (its depth precision falls in proportion; drone-3wire's pairs: ~100-200)
 MAX_DISPARITIES = 256
+SGBM_MODE = cv2.STEREO_SGBM_MODE_SGBM
+SGBM_BLOCK_PX = 5  # SGBM's matching block
+# SGBM leaves the left image's first min_d + num_d columns unmatched; padding both
+# images lets it search them, but there a pixel whose match lies outside the right image
+# takes a wrong disparity: random-22 (true cameras, 1 MP) measured 738 -> 1093 of 2053
+# seen metres with it, and made-up surface > 1 m over the truth 1.1 % -> 3.8 %, false
+# flags 1 -> 21. Off until a check keeps only matches whose source is in both images.
+PAD_LEFT = False
 # pairs wanted over every corridor sample: two must agree for a point to be kept, and a
 # pair finds ~85 % of what it sees (drone-3wire, open ground, 2 pairs a sample: 85 % of
 # the metres measured)
@@ -73,6 +81,9 @@ class DenseSurface:
     photos: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # (N,) per point
     pairs: list[tuple[int, int]] = field(default_factory=list)  # the photo seqs matched
     sigma_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (N,) vertical, 1 sigma
+    # (N, 3) horizontal, away from the camera: how far the object seen at each point may
+    # reach behind it unseen (hidden_depth_m)
+    behind_enu_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
 def _voxel(points: np.ndarray, size: float) -> np.ndarray:
@@ -117,27 +128,29 @@ def _not_wires_or_supports(points: np.ndarray, wires: list[np.ndarray]) -> np.nd
 
 
 def _seen_by_two_pairs(per_pair: list[np.ndarray], pair_seqs: list[tuple[int, int]],
-                       per_pair_sigma: list[np.ndarray]
+                       per_pair_attrs: list[np.ndarray]
                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The points of every pair whose CHECK_VOXEL_M cell another pair also found (the
     surface under a wire is seen by several pairs, a mismatch by one; drone-3wire: a
-    patch 0.25 m under two wires, from one pair, read as an obstacle), and for each the
-    number of distinct photos of the pairs that found its cell."""
+    patch 0.25 m under two wires, from one pair, read as an obstacle), for each the
+    number of distinct photos of the pairs that found its cell, and its attributes (per
+    pair, (N, k): sigma, what may hide behind it)."""
+    k = per_pair_attrs[0].shape[1] if per_pair_attrs else 1
     if len(per_pair) < 2:
-        return np.zeros((0, 3)), np.zeros(0, int), np.zeros(0)
+        return np.zeros((0, 3)), np.zeros(0, int), np.zeros((0, k))
     cells: dict[tuple, set[int]] = {}
     found: dict[tuple, int] = {}
     for pts, seqs in zip(per_pair, pair_seqs):
-        for k in {tuple(c) for c in np.floor(pts / CHECK_VOXEL_M).astype(np.int64)}:
-            cells.setdefault(k, set()).update(seqs)
-            found[k] = found.get(k, 0) + 1
+        for key in {tuple(c) for c in np.floor(pts / CHECK_VOXEL_M).astype(np.int64)}:
+            cells.setdefault(key, set()).update(seqs)
+            found[key] = found.get(key, 0) + 1
     allp = np.vstack(per_pair)
     first = _voxel_index(allp, VOXEL_M)
-    pts, sig = allp[first], np.concatenate(per_pair_sigma)[first]
+    pts, attrs = allp[first], np.vstack(per_pair_attrs)[first]
     keys = [tuple(c) for c in np.floor(pts / CHECK_VOXEL_M).astype(np.int64)]
-    keep = np.array([found[k] >= 2 for k in keys], bool)
-    photos = np.array([len(cells[k]) for k in keys], int)
-    return pts[keep], photos[keep], sig[keep]
+    keep = np.array([found[key] >= 2 for key in keys], bool)
+    photos = np.array([len(cells[key]) for key in keys], int)
+    return pts[keep], photos[keep], attrs[keep]
 
 
 def _surface_only(points: np.ndarray) -> np.ndarray:
@@ -249,6 +262,159 @@ def _rectify(a: int, b: int, Rw: dict, cw: dict, K: np.ndarray, D: np.ndarray,
     return None
 
 
+@dataclass
+class PairPoints:
+    seqs: tuple[int, int]  # (left, right) as matched
+    points_enu: np.ndarray  # (N, 3) in the corridor, one a VOXEL_M voxel
+    sigma_m: np.ndarray  # (N,) vertical, 1 sigma
+    disparity: np.ndarray | None = None  # the rectified left image's disparity (px)
+    # (N, 3) horizontal, away from the camera: how far the object seen at the point may
+    # reach behind it unseen (hidden_depth_m)
+    behind_enu_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+
+
+# an object's silhouette seen against what lies farther behind it hides how far the
+# object reaches back: a crown seen from one side may reach behind its visible face by
+# its own half-width (random-22, true cameras, 1 MP: the crown tops stereo found were
+# 0.3-0.6 m under the true tops, but 1.5-3 m nearer the camera than the top within the
+# wire's cell, which the front of the crown hid). A pixel's hidden depth: the depth
+# step to the farthest thing seen just above it (SILHOUETTE_PX rows: SGBM's block),
+# at most half the object's width in that row (pixels of one object: disparities within
+# SAME_OBJECT_PX, a few times SGBM's 0.3 px noise)
+SILHOUETTE_PX = 5
+SAME_OBJECT_PX = 1.0
+
+
+def hidden_depth_m(disp: np.ndarray, min_d: float, focal_px: float, base_m: float
+                   ) -> np.ndarray:
+    """Per pixel of a rectified disparity map (px; <= min_d: unmatched), how far (m)
+    the surface seen there may reach behind itself unseen: the depth step to the
+    farthest surface within SILHOUETTE_PX rows above (unmatched: the search's farthest
+    depth), at most half the width of the run of like disparities in its row (and the
+    rows just below it: a round top is narrow in its first row)."""
+    fb_px_m = focal_px * base_m
+    valid = disp > min_d
+    d = np.where(valid, disp, float(min_d)).astype(np.float32)
+    kernel = np.ones((2 * SILHOUETTE_PX + 1, 1), np.uint8)
+    kernel[SILHOUETTE_PX + 1:] = 0  # the rows above and the pixel itself
+    far = cv2.erode(d, kernel, borderType=cv2.BORDER_REPLICATE)  # the smallest disparity
+    # a silhouette: within those rows, one row to the next jumps farther by more than
+    # one object's disparities do (a surface running on, like the ground, does not)
+    rise = np.zeros_like(d)
+    rise[1:] = d[1:] - d[:-1]  # this row's disparity over the row above's
+    rise[1:][~(valid[1:] & valid[:-1])] = 0.0  # a hole in the matching is no silhouette
+    edge = cv2.dilate(rise, kernel, borderType=cv2.BORDER_REPLICATE) >= SAME_OBJECT_PX
+    with np.errstate(divide="ignore", invalid="ignore"):
+        z = fb_px_m / np.maximum(d, 1e-3)
+        step = np.where(edge, np.clip(fb_px_m / np.maximum(far, 1e-3) - z, 0.0, None), 0.0)
+    # the run of like disparities along each row through the pixel: its width in metres
+    jump = np.abs(np.diff(d, axis=1)) >= SAME_OBJECT_PX
+    brk = np.zeros_like(valid)
+    brk[:, 1:] = jump | ~valid[:, 1:] | ~valid[:, :-1]
+    brk[:, 0] = True
+    run_id = np.cumsum(brk.ravel()).reshape(d.shape)
+    length = np.bincount(run_id.ravel())[run_id].astype(np.float32)
+    below = np.ones((2 * SILHOUETTE_PX + 1, 1), np.uint8)
+    below[:SILHOUETTE_PX] = 0  # the pixel and the rows below it
+    length = cv2.dilate(length, below, borderType=cv2.BORDER_REPLICATE)
+    half_width_m = 0.5 * length * z / focal_px
+    return np.where(valid, np.minimum(step, half_width_m), 0.0)
+
+
+def match_pair(a: int, b: int, images: dict, Rw: dict, cw: dict, K: np.ndarray,
+               D: np.ndarray, size: tuple[int, int], box: np.ndarray,
+               wires: list[np.ndarray], camera_px: float = 0.0) -> PairPoints | str:
+    """SGBM on the rectified pair (a, b) over the corridor's depths: its points in the
+    corridor, or why the pair was skipped. ``camera_px``: the cameras' part of the
+    disparity's sigma at ``size`` (their poses' error, as the SfM's reprojection error:
+    ``cameras_disparity_px``)."""
+    rect = _rectify(a, b, Rw, cw, K, D, size)
+    if rect is None:  # a vertical pair: the images' columns
+        return f"photos {a}/{b}: their baseline runs along the image's height"
+    a, b, r1, r2, P1, P2, Q, base = rect
+    corners = box[_visible(box, Rw[a], cw[a], K, size)]
+    depth = (corners - cw[a]) @ Rw[a][:, 2]
+    depth = depth[depth > 0]
+    if len(depth) < 10:
+        return f"photos {a}/{b}: the corridor under the wires is out of view"
+    # the corridor's volume in view (its nearest corner at the wires' height -30 %, its
+    # farthest on the ground +30 %), within the depths this pair measures: nearer
+    # than B / MAX_BASE_RATIO the views differ too much, beyond Z_far = sqrt(B f
+    # sigma_Z / sigma_d) its depth sigma exceeds TARGET_SIGMA_M (other pairs serve)
+    f0 = float(K[0, 0])
+    z_far = math.sqrt(base * f0 * TARGET_SIGMA_M / DISPARITY_SIGMA_PX)
+    nearest = max(np.percentile(depth, 1), base / MAX_BASE_RATIO) * (1 - DEPTH_MARGIN)
+    farthest = min(np.percentile(depth, 99), z_far) * (1 + DEPTH_MARGIN)
+    if farthest <= nearest:
+        return f"photos {a}/{b}: no part of the corridor at depths it measures"
+    span_px = float(P1[0, 0]) * base * (1 / nearest - 1 / farthest)
+    Kp, sizep = K, size
+    if span_px > MAX_DISPARITIES:  # a wide baseline over deep ground: match smaller
+        k = MAX_DISPARITIES / span_px
+        Kp = K.copy()
+        Kp[:2] *= k
+        sizep = (round(size[0] * k), round(size[1] * k))
+        a, b, r1, r2, P1, P2, Q, base = _rectify(a, b, Rw, cw, Kp, D, sizep)
+    f_rect = float(P1[0, 0])
+    min_d = math.floor(f_rect * base / farthest)
+    num_d = max(16, math.ceil((f_rect * base / nearest - min_d) / 16.0) * 16)
+    if min_d > sizep[0] - 3:  # nothing of one image in the other
+        return f"photos {a}/{b}: the views overlap too little after rectification"
+    maps = {}
+    for s, rr, PP in ((a, r1, P1), (b, r2, P2)):
+        img = cv2.resize(images[s], sizep, interpolation=cv2.INTER_AREA)
+        m1, m2 = cv2.initUndistortRectifyMap(Kp, D, rr, PP, sizep, cv2.CV_32FC1)
+        maps[s] = cv2.cvtColor(cv2.remap(img, m1, m2, cv2.INTER_LINEAR), cv2.COLOR_BGR2GRAY)
+    sgbm = cv2.StereoSGBM_create(minDisparity=min_d, numDisparities=num_d,
+                                 blockSize=SGBM_BLOCK_PX,
+                                 P1=8 * 25, P2=32 * 25, uniquenessRatio=10,
+                                 speckleWindowSize=100, speckleRange=2,
+                                 disp12MaxDiff=1, mode=SGBM_MODE)
+    # SGBM leaves the left image's first min_d + num_d columns unmatched (their match
+    # could lie left of the right image; random-22: 57 % of a rectified pair): with
+    # PAD_LEFT both images are padded by as much on the left, so every column is searched
+    pad = min_d + num_d if PAD_LEFT else 0
+    padded = [cv2.copyMakeBorder(maps[s], 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
+              for s in (a, b)]
+    disp = sgbm.compute(*padded)[:, pad:].astype(np.float32) / 16.0
+    # a match that falls in the right image's padding (or its border's block) is none
+    cols = np.arange(disp.shape[1], dtype=np.float32)[None, :]
+    disp[cols - disp < SGBM_BLOCK_PX] = -1.0
+    valid = disp > min_d
+    hidden = hidden_depth_m(disp, min_d, f_rect, base)[valid]
+    xyz = cv2.reprojectImageTo3D(disp, Q)[valid]
+    # the depth's sigma from the disparity's: Z^2 sigma_d / (f B); its vertical part
+    # is what the clearance feels (the ray's vertical share)
+    ray = xyz @ r1 @ Rw[a].T
+    rng = np.linalg.norm(xyz, axis=1)
+    # the disparity's sigma: SGBM's own and the cameras' (their poses' error moves the
+    # epipolar geometry: a pair's relative error in px, at this pair's matching size)
+    sigma_d = math.hypot(DISPARITY_SIGMA_PX, camera_px * sizep[0] / size[0])
+    sig_z = xyz[:, 2] ** 2 * sigma_d / (f_rect * base)
+    sig_v = sig_z * np.abs(ray[:, 2]) / np.maximum(rng, 1e-9) * rng / np.maximum(
+        xyz[:, 2], 1e-9)
+    # what may hide behind the point, level with it, away from the camera (horizontal)
+    away = ray * [1.0, 1.0, 0.0]
+    away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-9)
+    behind = away * hidden[:, None]
+    enu = ray + cw[a]
+    fin = np.all(np.isfinite(enu), axis=1)
+    enu, sig_v, behind = enu[fin], sig_v[fin], behind[fin]
+    keep = _corridor(enu, wires)
+    idx = _voxel_index(enu[keep], VOXEL_M)
+    return PairPoints((a, b), enu[keep][idx], sig_v[keep][idx], disp,
+                      behind[keep][idx])
+
+
+def cameras_disparity_px(rec, scale: float) -> float:
+    """The cameras' part of a pair's disparity sigma (px, at the matching ``scale``): the
+    refined cameras' reprojection error (rms of each photo's observations,
+    ``metrics["eps_P_final_px"]``) in both photos of the pair, sqrt(2) of it. 0 where
+    the run has none (the true cameras of a test)."""
+    eps = (getattr(rec, "metrics", None) or {}).get("eps_P_final_px")
+    return math.sqrt(2.0) * float(eps) * scale if eps is not None and np.isfinite(eps) else 0.0
+
+
 def dense_surface(rec, max_pairs: int = MAX_PAIRS) -> DenseSurface:
     st, prob, cam = rec.solution.state, rec.problem, rec.camera
     wires = [w.points_enu for w in rec.wires]
@@ -267,74 +433,19 @@ def dense_surface(rec, max_pairs: int = MAX_PAIRS) -> DenseSurface:
     images = {p.seq: p.decode() for p in FlightLog.open(rec.log_path).iter_photos()
               if p.seq in wanted}
     box = corridor_box(wires, samples)
-    out, out_seqs, out_sig, skipped = [], [], [], []
+    camera_px = cameras_disparity_px(rec, scale)
+    out, out_seqs, out_attrs, skipped = [], [], [], []
     for a, b in pairs:
-        rect = _rectify(a, b, Rw, cw, K, D, size)
-        if rect is None:  # a vertical pair: the images' columns
-            skipped.append(f"photos {a}/{b}: their baseline runs along the image's height")
+        got = match_pair(a, b, images, Rw, cw, K, D, size, box, wires, camera_px)
+        if isinstance(got, str):
+            skipped.append(got)
             continue
-        a, b, r1, r2, P1, P2, Q, base = rect
-        corners = box[_visible(box, Rw[a], cw[a], K, size)]
-        depth = (corners - cw[a]) @ Rw[a][:, 2]
-        depth = depth[depth > 0]
-        if len(depth) < 10:
-            skipped.append(f"photos {a}/{b}: the corridor under the wires is out of view")
-            continue
-        # the corridor's volume in view (its nearest corner at the wires' height -30 %, its
-        # farthest on the ground +30 %), within the depths this pair measures: nearer
-        # than B / MAX_BASE_RATIO the views differ too much, beyond Z_far = sqrt(B f
-        # sigma_Z / sigma_d) its depth sigma exceeds TARGET_SIGMA_M (other pairs serve)
-        f0 = float(K[0, 0])
-        z_far = math.sqrt(base * f0 * TARGET_SIGMA_M / DISPARITY_SIGMA_PX)
-        nearest = max(np.percentile(depth, 1), base / MAX_BASE_RATIO) * (1 - DEPTH_MARGIN)
-        farthest = min(np.percentile(depth, 99), z_far) * (1 + DEPTH_MARGIN)
-        if farthest <= nearest:
-            skipped.append(f"photos {a}/{b}: no part of the corridor at depths it measures")
-            continue
-        span_px = float(P1[0, 0]) * base * (1 / nearest - 1 / farthest)
-        Kp, sizep = K, size
-        if span_px > MAX_DISPARITIES:  # a wide baseline over deep ground: match smaller
-            k = MAX_DISPARITIES / span_px
-            Kp = K.copy()
-            Kp[:2] *= k
-            sizep = (round(size[0] * k), round(size[1] * k))
-            a, b, r1, r2, P1, P2, Q, base = _rectify(a, b, Rw, cw, Kp, D, sizep)
-        f_rect = float(P1[0, 0])
-        min_d = math.floor(f_rect * base / farthest)
-        num_d = max(16, math.ceil((f_rect * base / nearest - min_d) / 16.0) * 16)
-        if min_d + num_d > sizep[0] - 3:  # SGBM needs the search inside the image
-            skipped.append(f"photos {a}/{b}: the views overlap too little after"
-                           f"rectification")
-            continue
-        maps = {}
-        for s, rr, PP in ((a, r1, P1), (b, r2, P2)):
-            img = cv2.resize(images[s], sizep, interpolation=cv2.INTER_AREA)
-            m1, m2 = cv2.initUndistortRectifyMap(Kp, D, rr, PP, sizep, cv2.CV_32FC1)
-            maps[s] = cv2.cvtColor(cv2.remap(img, m1, m2, cv2.INTER_LINEAR), cv2.COLOR_BGR2GRAY)
-        sgbm = cv2.StereoSGBM_create(minDisparity=min_d, numDisparities=num_d, blockSize=5,
-                                     P1=8 * 25, P2=32 * 25, uniquenessRatio=10,
-                                     speckleWindowSize=100, speckleRange=2,
-                                     disp12MaxDiff=1, mode=cv2.STEREO_SGBM_MODE_SGBM)
-        disp = sgbm.compute(maps[a], maps[b]).astype(np.float32) / 16.0
-        valid = disp > min_d
-        xyz = cv2.reprojectImageTo3D(disp, Q)[valid]
-        # the depth's sigma from the disparity's: Z^2 sigma_d / (f B); its vertical part
-        # is what the clearance feels (the ray's vertical share)
-        ray = xyz @ r1 @ Rw[a].T
-        rng = np.linalg.norm(xyz, axis=1)
-        sig_z = xyz[:, 2] ** 2 * DISPARITY_SIGMA_PX / (f_rect * base)
-        sig_v = sig_z * np.abs(ray[:, 2]) / np.maximum(rng, 1e-9) * rng / np.maximum(
-            xyz[:, 2], 1e-9)
-        enu = ray + cw[a]
-        fin = np.all(np.isfinite(enu), axis=1)
-        enu, sig_v = enu[fin], sig_v[fin]
-        keep = _corridor(enu, wires)
-        idx = _voxel_index(enu[keep], VOXEL_M)
-        out.append(enu[keep][idx])
-        out_sig.append(sig_v[keep][idx])
-        out_seqs.append((a, b))
-    pts, photos, sig = _seen_by_two_pairs(out, out_seqs, out_sig)
+        out.append(got.points_enu)
+        out_attrs.append(np.column_stack([got.sigma_m, got.behind_enu_m]))
+        out_seqs.append(got.seqs)
+    pts, photos, attrs = _seen_by_two_pairs(out, out_seqs, out_attrs)
     keep = _not_wires_or_supports(pts, wires)
-    pts, photos, sig = pts[keep], photos[keep], sig[keep]
+    pts, photos, attrs = pts[keep], photos[keep], attrs[keep]
     keep = _surface_only(pts)
-    return DenseSurface(pts[keep], len(out), skipped, photos[keep], out_seqs, sig[keep])
+    return DenseSurface(pts[keep], len(out), skipped, photos[keep], out_seqs,
+                        attrs[keep, 0], attrs[keep, 1:4])

@@ -136,7 +136,7 @@ def assess(rec: Reconstruction, opts: OutputOptions = OutputOptions()) -> Assess
             dense_points = ds.points_enu
             if len(ds.points_enu):
                 surfaces.append(Surface("dense stereo", ds.points_enu, photos=ds.photos,
-                                        sigma_m=ds.sigma_m))
+                                        sigma_m=ds.sigma_m, behind_enu_m=ds.behind_enu_m))
             else:
                 warnings.append("stereo on neighbouring photos gave no surface under the "
                                 "wires; clearance is to the SfM points only")

@@ -22,11 +22,22 @@ SAMPLE_M = 0.2  # the true surface sampled this finely (the 2 m cell holds ~300 
 
 def true_surface(world, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Points of everything solid between ``lo`` and ``hi`` (2D), in enu."""
+    return true_surface_normals(world, lo, hi)[0]
+
+
+def true_surface_normals(world, lo: np.ndarray, hi: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """(points, unit normals) of everything solid between ``lo`` and ``hi`` (2D), in
+    enu; the normal is NaN where the surface faces every way (a trunk)."""
     xs = np.arange(lo[0], hi[0], SAMPLE_M)
     ys = np.arange(lo[1], hi[1], SAMPLE_M)
     gx, gy = np.meshgrid(xs, ys)
-    parts = [np.column_stack([gx.ravel(), gy.ravel(),
-                              world.terrain.height(gx.ravel(), gy.ravel())])]
+    x, y = gx.ravel(), gy.ravel()
+    h = 0.5 * SAMPLE_M
+    dzdx = (world.terrain.height(x + h, y) - world.terrain.height(x - h, y)) / (2 * h)
+    dzdy = (world.terrain.height(x, y + h) - world.terrain.height(x, y - h)) / (2 * h)
+    parts = [np.column_stack([x, y, world.terrain.height(x, y)])]
+    normals = [np.column_stack([-dzdx, -dzdy, np.ones_like(x)])]
     for tr in world.trees:  # two crossed vertical quads, an ellipse of crown in each
         r = tr.crown_radius_m
         c = np.asarray(tr.base_enu_m, float) + [0, 0, tr.height_m - r]
@@ -37,8 +48,10 @@ def true_surface(world, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         for yaw in (tr.yaw_rad, tr.yaw_rad + math.pi / 2):
             d = np.array([math.cos(yaw), math.sin(yaw), 0.0])
             parts.append(c + np.outer(u[inside], d) + np.outer(v[inside], [0, 0, 1.0]))
+            normals.append(np.tile([-d[1], d[0], 0.0], (int(inside.sum()), 1)))
         trunk = np.arange(0, tr.height_m - r, SAMPLE_M)
         parts.append(np.asarray(tr.base_enu_m) + np.outer(trunk, [0, 0, 1.0]))
+        normals.append(np.full((len(trunk), 3), np.nan))
     for b in world.buildings:
         base = np.asarray(b.corners_enu_m, float)
         a, e1, e2 = base[0], base[1] - base[0], base[3] - base[0]
@@ -46,14 +59,18 @@ def true_surface(world, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
                            np.arange(0, 1, SAMPLE_M / np.linalg.norm(e2)))
         roof = a + np.outer(s.ravel(), e1) + np.outer(t.ravel(), e2) + [0, 0, b.height_m]
         parts.append(roof)
+        normals.append(np.tile([0.0, 0.0, 1.0], (len(roof), 1)))
     for f in world.fences:
         posts = np.asarray(f.posts_enu_m, float)
         for p0, p1 in itertools.pairwise(posts):
             k = np.linspace(0, 1, max(2, int(np.linalg.norm(p1 - p0) / SAMPLE_M)))
             parts.append(p0 + np.outer(k, p1 - p0) + [0, 0, f.height_m])
-    pts = np.vstack(parts)
+            d = (p1 - p0)[:2] / max(float(np.linalg.norm((p1 - p0)[:2])), 1e-9)
+            normals.append(np.tile([-d[1], d[0], 0.0], (len(k), 1)))  # the fence's face
+    pts, nrm = np.vstack(parts), np.vstack(normals)
+    nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
     keep = np.all((pts[:, :2] >= lo) & (pts[:, :2] <= hi), axis=1)
-    return pts[keep]
+    return pts[keep], nrm[keep]
 
 
 def true_clearance(points_enu: np.ndarray, truth_wire: np.ndarray, surface: np.ndarray
@@ -98,12 +115,23 @@ RAY_STEP_M = 0.1
 NEAR_TARGET_M = 0.5  # the last stretch of the ray: the target's own surface
 
 
+# a photo sees a surface where the cell's width of it (2 x CELL_RADIUS_M), foreshortened
+# by the angle it is seen at, spans at least one matching block in the photo: SGBM's
+# 5 px block, the smallest patch stereo measures. A crown quad seen edge-on (the renderer
+# draws a crown as two crossed vertical quads: the one pointing at the camera is a line
+# in the photo) is not seen, though no ray to it is blocked (random-22, 1 MP: 8 of the
+# 10 worst metres' true tops lay on such a quad, 3-5 m from the quad stereo saw)
+MIN_SEEN_PX = 5.0
+
+
 def photos_seeing(targets_enu: np.ndarray, photos: list[dict], camera: dict,
-                  surface: np.ndarray) -> np.ndarray:
+                  surface: np.ndarray, normals: np.ndarray | None = None) -> np.ndarray:
     """How many of the true photos see each target point: in front of the camera,
     inside the image (with its distortion), and no true surface sample within
     OCCLUDER_M of the ray before the last NEAR_TARGET_M (trees, roofs, the ground in
-    between; the wires, a few cm thick, are left out)."""
+    between; the wires, a few cm thick, are left out). With ``normals`` (per surface
+    sample, from ``true_surface_normals``; the target's is its nearest sample's), the
+    target's surface must also show MIN_SEEN_PX of the cell's width in the photo."""
     import cv2
     from scipy.spatial import cKDTree
 
@@ -115,6 +143,10 @@ def photos_seeing(targets_enu: np.ndarray, photos: list[dict], camera: dict,
     tree = cKDTree(surface)
     count = np.zeros(len(targets_enu), int)
     ok_t = np.all(np.isfinite(targets_enu), axis=1)
+    t_normal = np.full((len(targets_enu), 3), np.nan)
+    if normals is not None and ok_t.any():
+        t_normal[ok_t] = normals[tree.query(targets_enu[ok_t])[1]]
+    focal_px = float(K[0, 0])
     for ph in photos:
         R = quat_to_matrix(ph["q_enu_camera_xyzw"])  # camera -> enu
         c = np.asarray(ph["position_enu_m"], float)
@@ -129,6 +161,10 @@ def photos_seeing(targets_enu: np.ndarray, photos: list[dict], camera: dict,
         for k in idx:
             t = targets_enu[k]
             d = np.linalg.norm(t - c)
+            if np.all(np.isfinite(t_normal[k])):  # foreshortened below a block: edge-on
+                facing = abs(float(np.dot(t_normal[k], (t - c) / d)))
+                if facing * 2 * CELL_RADIUS_M * focal_px / d < MIN_SEEN_PX:
+                    continue
             s = np.arange(0.0, d - NEAR_TARGET_M, RAY_STEP_M)
             ray = c + np.outer(s / d, t - c)
             dist, j = tree.query(ray, distance_upper_bound=OCCLUDER_M)

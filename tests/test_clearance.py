@@ -271,3 +271,36 @@ def test_dsm_mistakes_are_one_line(forest, tmp_path) -> None:
         d.write(z, 1)
     with pytest.raises(SurfaceError, match="does not cover the wires"):
         read_surface_dsm(tmp_path / "far.tif", g, wire.points_enu)
+
+
+def test_what_a_seen_object_hides_behind_it_counts_as_possibly_under_the_wire(rec) -> None:
+    """A crown seen from one side, 3.5 m beside the wire (outside the 2 m cell), whose
+    silhouette hides 2.5 m behind it towards the wire: the metres beside it measure the
+    ground they saw, and say that the crown possibly reaches in (possible_m from its
+    top; a possible violation, never a certain one)."""
+    from process.clearance import Surface
+
+    wire = rec.wires[0]
+    xs, ys = np.meshgrid(np.arange(-2.0, 12.0, 0.25), np.arange(-40.0, 40.0, 0.25))
+    ground = np.column_stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)])
+    yy, zz = np.meshgrid(np.arange(-3.0, 3.0, 0.25), np.arange(2.0, 6.0, 0.25))
+    crown = np.column_stack([np.full(yy.size, PLANE_X_M - 3.5), yy.ravel(), zz.ravel()])
+    pts = np.vstack([ground, crown])
+    behind = np.zeros_like(pts)
+    behind[len(ground):, 0] = 2.5  # away from a camera at -x, towards the wire
+    z_wire = wire.points_enu[np.argmin(np.abs(wire.points_enu[:, 1])), 2]
+    minimum = z_wire - 2.0  # the crown's top (5.75 m) is under it, the ground is not
+    seen = wire_clearance(0, wire, Surface("dense", pts), minimum)
+    reach = wire_clearance(0, wire, Surface("dense", pts, behind_enu_m=behind), minimum)
+    mid = np.abs(seen.points_enu[:, 1]) < 1.0
+    assert mid.any()
+    assert np.allclose(seen.vertical_m[mid], seen.points_enu[mid, 2], atol=0.01)
+    assert not seen.hidden[mid].any()
+    assert np.allclose(reach.vertical_m[mid], reach.points_enu[mid, 2], atol=0.01)
+    assert np.allclose(reach.possible_m[mid], reach.points_enu[mid, 2] - 5.75, atol=0.01)
+    assert reach.hidden[mid].all()
+    assert reach.violations and not any(v["certain"] for v in reach.violations)
+    assert not seen.violations
+    far = np.abs(reach.points_enu[:, 1]) > 6.0  # beyond the crown's ends: ground only
+    assert not reach.hidden[far].any()
+    assert np.allclose(reach.possible_m[far], reach.vertical_m[far])

@@ -17,7 +17,7 @@ from process.clearance import Surface, wire_clearance
 from process.dense_surface import dense_surface
 from sim.random_scene import random_scene
 from sim.scene import cap_megapixels
-from sim.truth_surface import photos_seeing, true_clearance, true_surface, true_tops
+from sim.truth_surface import photos_seeing, true_clearance, true_surface_normals, true_tops
 from sim.world import build_world
 from sim.world_flight import simulate_world_flight
 
@@ -38,7 +38,8 @@ def forest(tmp_path_factory):
     seen_ids = {i for p in truth["photos"] for i in p["visible_wire_ids"]}
     wires = [wire_result(tw, (0.02, 0.98)) for tw in world.wires if tw.id in seen_ids]
     pts = np.vstack([w.points_enu for w in wires])
-    surface = true_surface(world, pts[:, :2].min(axis=0) - 8, pts[:, :2].max(axis=0) + 8)
+    surface, normals = true_surface_normals(world, pts[:, :2].min(axis=0) - 8,
+                                            pts[:, :2].max(axis=0) + 8)
     rng = np.random.default_rng(22)
     sfm = surface[rng.choice(len(surface), 3000, replace=False)]
     photos = sorted(truth["photos"], key=lambda p: p["seq"])
@@ -52,21 +53,22 @@ def forest(tmp_path_factory):
                           problem=SimpleNamespace(seqs=seqs,
                                                   cam_index={s: i for i, s in enumerate(seqs)}),
                           wires=wires, sfm_points=sfm, log_path=str(log))
-    return rec, truth, surface, dense_surface(rec)
+    return rec, truth, (surface, normals), dense_surface(rec)
 
 
 def _errors(forest):
     """Per wire metre: our clearance minus the truth's (the same true wire, over the dense
     surface and over the true surface), seen by >= 2 true photos, the cell's coverage."""
-    rec, truth, surface, ds = forest
+    rec, truth, (surface, normals), ds = forest
     err, seen2, cover = [], [], []
     for w in rec.wires:
         wc = wire_clearance(0, w, Surface("dense", ds.points_enu, photos=ds.photos,
-                                          sigma_m=ds.sigma_m))
+                                          sigma_m=ds.sigma_m, behind_enu_m=ds.behind_enu_m))
         true = true_clearance(wc.points_enu, wc.points_enu, surface)
         tops = true_tops(wc.points_enu, wc.points_enu, surface)
         err.append(wc.vertical_m - true)
-        seen2.append(photos_seeing(tops, truth["photos"], truth["camera"], surface) >= 2)
+        seen2.append(photos_seeing(tops, truth["photos"], truth["camera"], surface,
+                                   normals) >= 2)
         cover.append(wc.cell_coverage)
     e, s2, cov = np.concatenate(err), np.concatenate(seen2), np.concatenate(cover)
     measured = np.isfinite(e) & s2
@@ -102,3 +104,27 @@ def test_stereo_with_the_true_cameras_against_the_true_surface(forest) -> None:
 def test_clearance_p95_within_0_3_m_where_seen_by_two_photos(forest) -> None:
     e, _, _, measured = _errors(forest)
     assert np.percentile(np.abs(e[measured]), 95) <= 0.3
+
+
+def test_hidden_depth_at_a_silhouette_only() -> None:
+    """A disc (disparity 30 px) before a far background (10 px) on a plane running on
+    (the ground: disparity growing down the rows): the disc's top rows may hide the
+    depth step to the background behind them, at most the disc's half width; its
+    inside and the running plane hide nothing."""
+    from process.dense_surface import hidden_depth_m
+
+    f_px, base_m = 800.0, 20.0
+    rows = np.arange(200, dtype=np.float32)[:, None]
+    disp = np.repeat(10.0 + 0.05 * rows, 300, axis=1).astype(np.float32)
+    yy, xx = np.mgrid[:200, :300]
+    disc = (yy - 100) ** 2 + (xx - 150) ** 2 <= 40 ** 2
+    disp[disc] = 30.0
+    hidden = hidden_depth_m(disp, 5.0, f_px, base_m)
+    z_disc = f_px * base_m / 30.0
+    half_width_m = 40 * z_disc / f_px  # a row near the top is ~80 px wide a few rows down
+    top = hidden[61:64, 150]
+    step = f_px * base_m / (10.0 + 0.05 * 58) - z_disc
+    assert np.all(top > 0.5 * min(step, half_width_m))
+    assert np.all(top <= min(step, half_width_m) + 1e-3)
+    assert np.all(hidden[90:110, 140:160] == 0)  # inside the disc
+    assert np.all(hidden[150:, :50] == 0) and np.all(hidden[:30, :] == 0)  # the plane
