@@ -21,9 +21,11 @@ from capture.flightlog import FlightLog
 T = 1_700_000_000_000_000_000
 
 
-def write_minimal(path: Path, image_sequence=lambda seq: seq) -> bytes:
+def write_minimal(path: Path, image_sequence=lambda seq: seq, capture_offset_ns: int = 0
+                  ) -> bytes:
     """Two photos (seq 7, 8) with their captures; ``image_sequence``: the MCAP sequence
-    the writer gives each image (the contract: the photo's seq)."""
+    the writer gives each image (the contract: the photo's seq); ``capture_offset_ns``:
+    the captures' stamp_ns that far from their image's timestamp (the contract: 0)."""
     img = np.full((60, 80, 3), 200, np.uint8)
     cv2.line(img, (0, 30), (79, 25), (20, 20, 20), 2)
     jpeg = cv2.imencode(".jpg", img)[1].tobytes()
@@ -54,7 +56,7 @@ def write_minimal(path: Path, image_sequence=lambda seq: seq) -> bytes:
             msg.timestamp.FromNanoseconds(stamp)
             w.add_message(img_ch, log_time=stamp, data=msg.SerializeToString(),
                           publish_time=stamp, sequence=image_sequence(seq))
-            cap = {"seq": seq, "stamp_ns": stamp, "position_enu_m": [seq, 0, 2],
+            cap = {"seq": seq, "stamp_ns": stamp + capture_offset_ns, "position_enu_m": [seq, 0, 2],
                    "q_enu_camera_xyzw": [0, 0, 0, 1], "their_own_field": "kept"}
             w.add_message(cap_ch, log_time=stamp, data=json.dumps(cap).encode(),
                           publish_time=stamp, sequence=seq)
@@ -92,19 +94,32 @@ def test_minimal_foreign_log_reads_back(tmp_path: Path) -> None:
 
 def test_images_numbered_otherwise_join_their_captures_on_the_timestamp(tmp_path: Path
                                                                         ) -> None:
-    """A writer that leaves the images' MCAP sequence 0 (the mcap writer's default) or
-    counts them on its own: each photo still gets its capture, numbered by its seq."""
-    for name, numbering in (("zero", lambda seq: 0), ("own-count", lambda seq: seq - 6)):
+    """A writer that leaves the images' MCAP sequence 0 (the mcap writer's default),
+    counts them on its own, or rounds a stamp through float seconds: each photo still gets
+    its capture, numbered by its seq, and the repair is said once."""
+    cases = (("zero", lambda seq: 0, 0, "joined to it on the timestamp alone"),
+             ("own-count", lambda seq: seq - 6, 0, "joined to it on the timestamp alone"),
+             ("rounded", lambda seq: seq, 300, "by up to 0 us"),
+             ("both", lambda seq: 0, -700, "joined to it on the timestamp alone"))
+    for name, numbering, offset_ns, said_text in cases:
         path = tmp_path / f"{name}.mcap"
-        write_minimal(path, numbering)
+        write_minimal(path, numbering, offset_ns)
         log = FlightLog.open(path)
         photos = list(log.iter_photos())
         assert [p.seq for p in photos] == [7, 8], name
         assert [p.seq for p in log.photos] == [7, 8], name
         assert all(p.capture is not None and p.capture.seq == p.seq for p in photos), name
-        said = [w for w in log.warnings if "MCAP sequence numbers" in w]
-        assert len(said) == 1 and "2 photo(s) joined" in said[0], (name, log.warnings)
-        assert not any("no capture record" in w for w in log.warnings), name
+        assert log.capture_for(8, photos[1].stamp_ns) is photos[1].capture, name
+        said = [w for w in log.warnings if "2 photo(s)" in w]
+        assert len(said) == 1 and said_text in said[0], (name, log.warnings)
+        assert not any("no capture record" in w or "without a photo" in w
+                       for w in log.warnings), (name, log.warnings)
+    # a capture 2 ms away is another moment (photos are >= 100 ms apart): not joined
+    write_minimal(tmp_path / "far.mcap", capture_offset_ns=2_000_000)
+    far = FlightLog.open(tmp_path / "far.mcap")
+    assert all(p.capture is None for p in far.iter_photos())
+    assert "capture records without a photo (seq 7-8)" in far.warnings
     # as the contract has it: nothing renumbered, nothing said
     write_minimal(tmp_path / "ok.mcap")
-    assert not any("MCAP sequence" in w for w in FlightLog.open(tmp_path / "ok.mcap").warnings)
+    ok = FlightLog.open(tmp_path / "ok.mcap")
+    assert not any("photo(s)" in w for w in ok.warnings), ok.warnings

@@ -14,6 +14,7 @@ damaged record is reported in :attr:`FlightLog.metadata_problems` and never used
 
 from __future__ import annotations
 
+import bisect
 import logging
 import math
 import os
@@ -49,6 +50,13 @@ from .recovery import Recovery, make_recovery
 from .scan import Damage, ScanEnd
 
 log = logging.getLogger(__name__)
+
+# How far apart an image's timestamp and its capture's stamp_ns may be and still be one
+# photo, where a writer did not make them equal (rounding through float seconds: under a
+# microsecond at today's epoch). 1 ms: triggered photos come at most ~10 per second (100 ms
+# apart), and 1 ms at a survey's 15 m/s moves a prior by 1.5 cm; closer photos (a burst
+# with one camera time, 1 us apart on import) join only where the pair is unambiguous.
+JOIN_TOLERANCE_NS = 1_000_000
 
 
 @dataclass
@@ -144,8 +152,9 @@ class FlightLog:
         self._damaged_metadata: dict[str, dict[str, str]] = {}
         self._captures_by_key: dict[tuple[int, int], CaptureRecord] = {}
         # (the image message's MCAP sequence, its stamp) -> the photo's seq, where a
-        # writer's sequence numbers are not the photos' seq (see _renumber_photos)
+        # writer's sequence numbers are not the photos' seq (see _join_photos)
         self._photo_seq: dict[tuple[int, int], int] = {}
+        self._joined_captures: set[int] = set()  # id() of the captures a photo took
 
     # ------------------------------------------------------------------ opening
     @classmethod
@@ -325,53 +334,84 @@ class FlightLog:
                 self.path, f"flight log version {version} is not supported by this wirescan "
                 f"(it reads version {contract.MAJOR_VERSION}); update wirescan")
 
-    def _renumber_photos(self) -> None:
-        """The contract numbers each image by its MCAP ``sequence`` (= its capture's
-        seq); a writer that leaves it 0 (the mcap writer's default) or counts on its own
-        would leave every photo without its prior, or several photos under one seq.
-        There a photo takes the seq of the one capture record of its exact timestamp,
-        and a photo with none a free number in time order; said in a warning."""
+    def _join_photos(self) -> None:
+        """Each photo's capture record. The contract joins them on the exact timestamp
+        and seq (the image's MCAP ``sequence``); a writer may leave that sequence 0 (the
+        mcap writer's default) or count on its own, or round one of the two stamps
+        (float seconds on the way). A photo without its exact pair takes a capture that
+        no photo took exactly and that lies within :data:`JOIN_TOLERANCE_NS` of it, where
+        that pair is the only one for both (its own seq's first), and the capture's seq;
+        one left with a seq another photo has, a free number in time order. Each kind of
+        repair is said once in ``warnings``."""
+        exact = {(c.seq, c.stamp_ns): c for c in self.captures}
         keys = [(p.seq, p.stamp_ns) for p in self.photos]
-        captured = {(c.seq, c.stamp_ns) for c in self.captures}
-        if len({k[0] for k in keys}) == len(keys) and all(k in captured for k in keys):
-            return
-        by_stamp: dict[int, list[CaptureRecord]] = {}
-        for c in self.captures:
-            by_stamp.setdefault(c.stamp_ns, []).append(c)
-        joined = sum(1 for k in keys if k not in captured and len(by_stamp.get(k[1], [])) == 1)
-        duplicated = len({k[0] for k in keys}) < len(keys)
-        if not joined and not duplicated:
-            return  # photos that simply have no capture: _join_and_warn says so
-        new: dict[tuple[int, int], int] = {}
-        for k in keys:
-            one = by_stamp.get(k[1], [])
-            new[k] = one[0].seq if k in captured or len(one) == 1 else k[0]
-        values = list(new.values())
-        if len(set(values)) < len(values):  # still not one seq per photo: time order
-            taken = {c.seq for c in self.captures}
-            free = (n for n in range(len(keys) + len(taken) + 1) if n not in taken)
+        joined = {k: exact[k] for k in keys if k in exact}
+        claimed = {id(c) for c in joined.values()}
+        # the rest: pairs within the tolerance of photos and captures nobody took, kept
+        # where the pair is the only one for both (a burst may be 1 us apart: the importer)
+        free_caps = sorted(((c.stamp_ns, n) for n, c in enumerate(self.captures)
+                            if id(c) not in claimed))
+        free_stamps = [t for t, _ in free_caps]
+        near: dict[tuple[int, int], list[CaptureRecord]] = {}
+        for key in keys:
+            if key in joined:
+                continue
+            lo = bisect.bisect_left(free_stamps, key[1] - JOIN_TOLERANCE_NS)
+            hi = bisect.bisect_right(free_stamps, key[1] + JOIN_TOLERANCE_NS)
+            near[key] = [self.captures[n] for _, n in free_caps[lo:hi]]
+        wanted: dict[int, int] = {}  # capture id -> photos near it
+        for cands in near.values():
+            for c in cands:
+                wanted[id(c)] = wanted.get(id(c), 0) + 1
+        by_seq_near, by_stamp, worst_ns = 0, 0, 0
+        for key, cands in near.items():
+            same_seq = [c for c in cands if c.seq == key[0]]
+            pick = same_seq if len(same_seq) == 1 else cands
+            if len(pick) != 1 or wanted[id(pick[0])] != 1:
+                continue
+            joined[key] = pick[0]
+            if pick[0].seq == key[0]:
+                by_seq_near += 1
+            else:
+                by_stamp += 1
+            worst_ns = max(worst_ns, abs(pick[0].stamp_ns - key[1]))
+        new = {k: (joined[k].seq if k in joined else k[0]) for k in keys}
+        renumbered = 0
+        if len(set(new.values())) < len(new):  # one seq per photo: the rest in time order
+            taken = {c.seq for c in joined.values()}
+            used = taken | set(new.values())
+            free = (n for n in range(len(keys) + len(used) + 1) if n not in used)
             seen: set[int] = set()
             for k in sorted(new, key=lambda k: k[1]):
-                if new[k] in seen or (k not in captured and len(by_stamp.get(k[1], [])) != 1):
-                    new[k] = next(free)
+                if k not in joined and (new[k] in seen or new[k] in taken):
+                    new[k], renumbered = next(free), renumbered + 1
                 seen.add(new[k])
-        self._photo_seq = new
+        self._photo_seq = {k: v for k, v in new.items() if v != k[0]}
         self.photos = [PhotoRef(new[(p.seq, p.stamp_ns)], p.stamp_ns, p.format, p.size_bytes)
                        for p in self.photos]
-        self.warnings.append(
-            "the images' MCAP sequence numbers are not the photos' seq ("
-            + ("several photos share one; " if duplicated else "")
-            + f"{joined} photo(s) joined to their capture record on the timestamp alone): "
-            "each photo numbered by its capture record's seq, or in time order without one")
+        # keyed by the photo's own (seq, stamp): what capture_for and iter_photos look up
+        self._captures_by_key = {(new[k], k[1]): c for k, c in joined.items()}
+        self._joined_captures = {id(c) for c in joined.values()}
+        if by_seq_near:
+            self.warnings.append(
+                f"{by_seq_near} photo(s) joined to the capture record of their seq whose "
+                f"stamp_ns differs from the image's timestamp (by up to "
+                f"{worst_ns / 1e3:.0f} us; the contract has them equal)")
+        if by_stamp:
+            self.warnings.append(
+                f"{by_stamp} photo(s) whose MCAP sequence is not their capture record's seq "
+                "joined to it on the timestamp alone and numbered by it")
+        if renumbered:
+            self.warnings.append(
+                f"{renumbered} photo(s) without a capture record shared a seq with another "
+                "photo: numbered anew in time order")
 
     def _join_and_warn(self) -> None:
-        self._renumber_photos()
-        self._captures_by_key = {(c.seq, c.stamp_ns): c for c in self.captures}
-        photo_keys = {(p.seq, p.stamp_ns) for p in self.photos}
+        self._join_photos()
         for p in self.photos:
             if (p.seq, p.stamp_ns) not in self._captures_by_key:
                 self.warnings.append(f"photo seq {p.seq} has no capture record: no pose prior")
-        lost = [c.seq for c in self.captures if (c.seq, c.stamp_ns) not in photo_keys]
+        lost = [c.seq for c in self.captures if id(c) not in self._joined_captures]
         if lost:
             self.warnings.append(f"capture records without a photo (seq {_ranges(lost)})")
         self._warn_assumed_sigmas()
