@@ -2,6 +2,11 @@
 
     python bench/generalise.py --seeds 1000-1029 [--max-megapixels MP] [--timeout S] [--keep DIR]
 
+Per visible wire it also says where the chain lost it ("lost at"): not seen as a curve
+(the photo's Wire2D curves against the truth projected with the true camera), no group of
+the association joining its curves, dropped by one of the checks of
+``process/reconstruct.py``, or fitted / judged / scored away (``STAGE_HELP``).
+
 Per seed: draw the scene (``sim/random_scene.py``), simulate it (``sim world``), run
 ``wirescan process`` on the log in a child process (so a crash or a hang of one seed
 never stops the bench), score the result against truth.json (``sim/score.py``) and
@@ -16,6 +21,7 @@ Full size by default (what README quotes); ``--max-megapixels`` for quick runs.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import subprocess
 import sys
@@ -26,12 +32,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from process.camera_model import CameraModel, Pose
+from process.reconstruct import STAGES_FILE
 from sim.random_scene import random_draw
-from sim.scene import cap_megapixels
+from sim.scene import cap_megapixels, scene_to_dict
 from sim.score import score
+from sim.truth import in_view
 from sim.world_flight import simulate_world_flight
 
 TUNING_SEEDS_BELOW = 1000
@@ -62,6 +72,8 @@ class Row:
     seconds: dict[str, float] = field(default_factory=dict)
     failure: str = ""  # category: reason
     warnings: int = 0
+    # per true wire visible in >= MIN_PHOTOS photos: the stage where it was lost
+    lost: dict[int, str] = field(default_factory=dict)
 
     @property
     def rel_share(self) -> float | None:
@@ -93,6 +105,16 @@ def format_row(r: Row) -> str:
             + (f"  {r.failure}" if r.failure else ""))
 
 
+def format_lost(r: Row) -> str:
+    """One line: how many of the row's visible wires were lost at each stage (and which)."""
+    by: dict[str, list[int]] = {}
+    for wid, stage in sorted(r.lost.items()):
+        by.setdefault(stage, []).append(wid)
+    parts = [f"{k} {len(by[k])} ({','.join(map(str, by[k]))})"
+             for k in ("found",) + LOST_ORDER if k in by]
+    return f"      lost at: {'; '.join(parts) if parts else '-'}"
+
+
 def visible_in_photos(truth: dict, min_photos: int = MIN_PHOTOS) -> set[int]:
     """Ids of the true wires that at least ``min_photos`` photos see (>= 20 samples in
     the frame, as truth.json's ``visible_wire_ids`` counts them)."""
@@ -113,6 +135,209 @@ def camera_to_wire_m(truth: dict) -> float:
         if near:
             d.append(min(near))
     return float(np.median(d)) if d else float("nan")
+
+
+# --- where a wire was lost --------------------------------------------------------------
+# The stages in the order the chain runs them (process/reconstruct.py: checked_tracks and
+# what follows), each with the label a wire lost there gets.
+STAGES = ("segmentation", "association", "ground", "non_parallel", "unchecked", "fit",
+          "plausibility", "score")
+STAGE_HELP = {
+    "segmentation": "seen as a 2D curve in < 2 photos",
+    "seg<3": "seen as a 2D curve in exactly 2 photos (a wire needs 3 to be checked)",
+    "association": "curves in >= 2 photos, no group joins 2 of them",
+    "assoc<3": "curves in >= 3 photos, the best group joins only 2",
+    "ground": "its group dropped as a ground structure (_drop_ground_structures)",
+    "non_parallel": "dropped by _drop_non_parallel (azimuth, residual, height, strays)",
+    "unchecked": "its track kept < 3 photos (_drop_unchecked)",
+    "fit": "its track placed no points (fit_wire)",
+    "plausibility": "in doubtful_wires (process/plausibility.py)",
+    "score": "reconstructed, but further than the match distance from the true wire",
+    "bundle": "a bundle's sub-conductor whose curves show a sibling too (one wire in the photos)",
+    "found": "found",
+    "no_run": "the run ended without stages.json (crash, timeout)",
+}
+LOST_ORDER = ("bundle", "segmentation", "seg<3", "association", "assoc<3", "ground", "non_parallel",
+              "unchecked", "fit", "plausibility", "score", "no_run")
+# a curve point counts as on the true wire within the wire's own image width plus this
+# many px: the ridge detector places a centre line within ~1 px on a clean render (it is
+# subpixel), doubled for JPEG, blur and antialiasing; not tuned on any seed
+CURVE_SLACK_PX = 2.0
+# a curve belongs to a wire when at least this share of its points lie on it
+CURVE_ON_WIRE_SHARE = 0.5
+# a photo sees the wire as a curve when its curves cover at least this share of the wire's
+# in-frame length: the association's own overlap test (AssociationConfig.min_overlap) asks
+# 0.15 of the shorter curve; a little more, so that a wire counted as detected can be joined
+DETECTED_COVER = 0.25
+
+
+def _projected_wire(model: CameraModel, pose: Pose, points_enu: np.ndarray
+                    ) -> list[np.ndarray]:
+    """The true wire in one photo: its in-view runs, densified to <= 1 px steps."""
+    inside = in_view(model, pose, points_enu)
+    uv, _ = model.project(pose, points_enu)
+    runs, cur = [], []
+    for ok, p in zip(inside, uv):
+        if ok:
+            cur.append(p)
+        elif cur:
+            runs.append(np.array(cur))
+            cur = []
+    if cur:
+        runs.append(np.array(cur))
+    out = []
+    for r in runs:
+        if len(r) < 2:
+            continue
+        seg = np.linalg.norm(np.diff(r, axis=0), axis=1)
+        arc = np.concatenate([[0.0], np.cumsum(seg)])
+        at = np.linspace(0.0, arc[-1], max(2, int(np.ceil(arc[-1])) + 1))
+        out.append(np.column_stack([np.interp(at, arc, r[:, 0]), np.interp(at, arc, r[:, 1])]))
+    return out
+
+
+def wire_detections(truth: dict, curves: list[dict], wire_ids: set[int]
+                    ) -> dict[int, dict[int, set[int]]]:
+    """Per true wire: for each photo whose curves cover >= DETECTED_COVER of its in-frame
+    length, the ids of the Wire2D curves that lie on it (>= CURVE_ON_WIRE_SHARE of their
+    points within the wire's image width + CURVE_SLACK_PX of the truth projected with the
+    true camera)."""
+    cam = truth["camera"]
+    model = CameraModel(cam["width"], cam["height"], np.array(cam["K"]).reshape(3, 3),
+                        np.array(cam["D"]))
+    by_seq: dict[int, list[dict]] = {}
+    for cv in curves:
+        by_seq.setdefault(int(cv["seq"]), []).append(cv)
+    wires = {w["id"]: w for w in truth["wires"] if w["id"] in wire_ids}
+    out: dict[int, dict[int, set[int]]] = {i: {} for i in wires}
+    spread_m = {i: _bundle_spread_m(w, truth["wires"]) for i, w in wires.items()}
+    for p in truth["photos"]:
+        seq = int(p["seq"])
+        pose = Pose.from_quat(p["q_enu_camera_xyzw"], p["position_enu_m"])
+        for wid in set(p["visible_wire_ids"]) & set(wires):
+            pts = np.asarray(wires[wid]["points_enu_m"], float)
+            runs = _projected_wire(model, pose, pts)
+            if not runs or not by_seq.get(seq):
+                continue
+            line = np.vstack(runs)
+            depth = pose.to_camera(pts)[:, 2]
+            depth = depth[depth > 0]
+            # a bundle shown as one thick curve: its centre line lies up to the bundle's
+            # spread off each sub-conductor
+            width_px = model.focal_px * (wires[wid]["diameter_m"] + spread_m[wid]) / float(
+                np.median(depth))
+            tol = width_px + CURVE_SLACK_PX
+            tree = cKDTree(line)
+            covered = np.zeros(len(line), bool)
+            ids = set()
+            for cv in by_seq[seq]:
+                cp = np.asarray(cv["points_px"], float)
+                d, _ = tree.query(cp)
+                if np.mean(d <= tol) < CURVE_ON_WIRE_SHARE:
+                    continue
+                ids.add(int(cv["id"]))
+                for j in cKDTree(cp).query_ball_point(line, tol, return_length=True
+                                                      ).nonzero()[0]:
+                    covered[j] = True
+            if ids and covered.mean() >= DETECTED_COVER:
+                out[wid][seq] = ids
+    return out
+
+
+def _bundle_spread_m(w: dict, all_wires: list[dict]) -> float:
+    """How far (m) the furthest other sub-conductor of ``w``'s bundle runs from it (0 for a
+    single conductor)."""
+    pts = np.asarray(w["points_enu_m"], float)
+    tree = cKDTree(pts)
+    far = 0.0
+    for x in all_wires:
+        if x["id"] != w["id"] and x["span"] == w["span"] and x["index"] == w["index"] \
+                and x["kind"] == w["kind"]:
+            far = max(far, float(np.median(tree.query(np.asarray(x["points_enu_m"]))[0])))
+    return far
+
+
+def _best_group(groups: list, det: dict[int, set[int]]) -> tuple[int, int]:
+    """The group joining most photos of a wire's curves: (its index, those photos)."""
+    best, best_n = -1, 0
+    for gi, g in enumerate(groups):
+        n = len({s for s, i in g if i in det.get(s, ())})
+        if n > best_n:
+            best, best_n = gi, n
+    return best, best_n
+
+
+def lost_at(truth: dict, stages: dict | None, curves: list[dict] | None, rec: dict | None,
+            matched: set[int], visible: set[int]) -> dict[int, str]:
+    """Per visible true wire the stage where it was lost (STAGE_HELP), or "found"."""
+    if stages is None or curves is None:
+        return {i: ("found" if i in matched else "no_run") for i in visible}
+    det = wire_detections(truth, curves, visible)
+    doubtful = {int(w["id"]) for w in (rec or {}).get("doubtful_wires", [])}
+    out = {}
+    for wid in sorted(visible):
+        d = det[wid]
+        if wid in matched:
+            out[wid] = "found"
+            continue
+        if len(d) < 2:
+            out[wid] = "segmentation"
+            continue
+        label = None
+        for stage in ("association", "ground", "non_parallel", "unchecked", "wires"):
+            if stage not in stages:
+                label = {"association": "association"}.get(stage, stage)
+                break
+            _, n = _best_group(stages[stage], d)
+            if stage == "association" and n >= 2 and n < 3 <= len(d):
+                label = "assoc<3"
+                break
+            if n < 2 or (stage in ("unchecked", "wires") and n < min(3, len(d))):
+                label = {"wires": "fit"}.get(stage, stage)
+                break
+        if label is None:
+            gi, _ = _best_group(stages["wires"], d)
+            label = "plausibility" if gi in doubtful else "score"
+        if len(d) == 2:  # no check can pass a wire seen in two photos
+            label = "seg<3"
+        if _merged_with_sibling(wid, d, det, truth, matched):
+            label = "bundle"
+        out[wid] = label
+    return out
+
+
+def _merged_with_sibling(wid: int, det: dict[int, set[int]],
+                        all_det: dict[int, dict[int, set[int]]], truth: dict,
+                        matched: set[int]) -> bool:
+    """Whether the curves that show a bundle's sub-conductor show another sub-conductor of
+    the same bundle too, in most photos: the photos show the bundle as one wire, and one
+    reconstructed wire cannot match two true ones. (With ``--keep-wire-px`` at 1 MP the
+    sub-conductors grow ~5x while their 0.3-0.45 m spacing does not: random-4's 0.15 m
+    wires 0.3 m apart merge at 1 MP, and are ~70 px apart at full size.) A bundle that
+    was lost as a whole carries its stage on its lowest merged sub-conductor (the others
+    say "bundle"): each is counted once."""
+    w = next(x for x in truth["wires"] if x["id"] == wid)
+    sibs = [x["id"] for x in truth["wires"] if x["id"] != wid and x["span"] == w["span"]
+            and x["index"] == w["index"] and x["kind"] == w["kind"] and x["id"] in all_det]
+    for sid in sibs:
+        shared = sum(bool(ids & all_det[sid].get(seq, set())) for seq, ids in det.items())
+        if shared >= max(2, 0.5 * len(det)) and (sid in matched or sid < wid):
+            return True
+    return False
+
+
+def _read_stages(result: Path) -> tuple[dict | None, list[dict] | None]:
+    work = result / "work"
+    try:
+        stages = json.loads((work / STAGES_FILE).read_text())
+    except (OSError, ValueError):
+        return None, None
+    try:
+        z = np.load(work / "association_input.npz")
+        curves = json.loads(str(z["curves"]))
+    except (OSError, ValueError, KeyError):
+        return stages, None
+    return stages, curves
 
 
 def _category(stderr: str, code: int | None) -> str:
@@ -143,13 +368,23 @@ def run_seed(seed: int, max_mp: float | None, timeout_s: float, keep: Path | Non
         row.priors, row.flight = str(kinds["priors"]), str(kinds["flight"])
         row.megapixels = scene.camera.width * scene.camera.height / 1e6
         t = time.monotonic()
-        try:
-            log, truth_path = simulate_world_flight(scene, out / "sim", progress=lambda s: None)
-        except Exception as exc:  # a simulator bug: say which seed, go on
-            row.failure = f"sim crash: {type(exc).__name__}: {exc}"
-            traceback.print_exc(file=sys.stderr)
-            return row
-        row.seconds["render"] = time.monotonic() - t
+        # a kept folder's flight is used again when it was drawn from the same scene
+        key = hashlib.sha1(json.dumps(scene_to_dict(scene), sort_keys=True, default=str)
+                           .encode()).hexdigest()
+        key_file, log, truth_path = (out / "sim" / "scene.key", out / "sim" / "flight.mcap",
+                                     out / "sim" / "truth.json")
+        reuse = (keep is not None and log.exists() and truth_path.exists()
+                 and key_file.exists() and key_file.read_text() == key)
+        if not reuse:
+            try:
+                log, truth_path = simulate_world_flight(scene, out / "sim",
+                                                        progress=lambda s: None)
+            except Exception as exc:  # a simulator bug: say which seed, go on
+                row.failure = f"sim crash: {type(exc).__name__}: {exc}"
+                traceback.print_exc(file=sys.stderr)
+                return row
+            key_file.write_text(key)
+            row.seconds["render"] = time.monotonic() - t
         truth = json.loads(truth_path.read_text())
         row.photos = len(truth["photos"])
         row.wires = len(truth["wires"])
@@ -157,6 +392,8 @@ def run_seed(seed: int, max_mp: float | None, timeout_s: float, keep: Path | Non
         row.visible = len(visible)
         row.distance_m = camera_to_wire_m(truth)
         result = out / "result"
+        for stale in (result / "reconstruction.json", result / "work" / STAGES_FILE):
+            stale.unlink(missing_ok=True)  # a kept folder: the last run's result is not this one's
         cmd = [sys.executable, "-m", "capture.cli", "process", str(log), "-o", str(result)]
         try:
             done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s,
@@ -167,8 +404,10 @@ def run_seed(seed: int, max_mp: float | None, timeout_s: float, keep: Path | Non
             stderr = (exc.stderr.decode() if isinstance(exc.stderr, bytes) else exc.stderr) or ""
             stderr += f"\nno result after {timeout_s:.0f} s"
         rec_path = result / "reconstruction.json"
+        stages, curves = _read_stages(result)
         if code != 0 or not rec_path.exists():
             row.failure = _category(stderr, code)
+            row.lost = lost_at(truth, stages, curves, None, set(), visible)
             return row
         rec = json.loads(rec_path.read_text())
         row.seconds.update(rec.get("metrics", {}).get("seconds", {}))
@@ -177,6 +416,7 @@ def run_seed(seed: int, max_mp: float | None, timeout_s: float, keep: Path | Non
         matched = [w for w in s.wires if w.rec_id is not None]
         row.found = sum(w.true_id in visible for w in matched)
         row.extra = s.extra_wires
+        row.lost = lost_at(truth, stages, curves, rec, {w.true_id for w in matched}, visible)
         if matched:
             d = np.concatenate([w.distances_m for w in matched])
             row.median_m, row.p95_m = float(np.median(d)), float(np.percentile(d, 95))
@@ -218,6 +458,16 @@ def summary(rows: list[Row]) -> str:
         lines.append(f"  standalone GNSS: relative error <= {GNSS_REL_SHARE:.0%} of the "
                      f"camera-to-wire distance in {ok}/{len(gnss)}, sag error <= {GNSS_SAG_M} m "
                      f"in {sag}/{len(gnss)}")
+    total: dict[str, int] = {}
+    for r in rows:
+        for stage in r.lost.values():
+            total[stage] = total.get(stage, 0) + 1
+    if total:
+        n = sum(total.values())
+        lines.append(f"  where the {n} visible wires ended (stage: count, what it means):")
+        for k in ("found",) + LOST_ORDER:
+            if k in total:
+                lines.append(f"    {k:13s} {total[k]:3d}  {total[k] / n:6.1%}  {STAGE_HELP[k]}")
     failures: dict[str, list[int]] = {}
     for r in rows:
         if r.failure:
@@ -243,7 +493,10 @@ def main() -> None:
     ap.add_argument("--keep-wire-px", action="store_true",
                     help="with --max-megapixels: wires as many pixels wide as at full size")
     ap.add_argument("--timeout", type=float, default=3600.0, help="per process run (s)")
-    ap.add_argument("--keep", type=Path, default=None, help="keep every seed's files here")
+    ap.add_argument("--keep", type=Path, default=None,
+                    help="keep every seed's files here; a seed's flight kept there from the "
+                    "same scene is used again (not rendered), and SfM reuses its features "
+                    "and matches")
     args = ap.parse_args()
     seeds = parse_seeds(args.seeds)
     tuning = [s for s in seeds if s < TUNING_SEEDS_BELOW]
@@ -268,6 +521,7 @@ def main() -> None:
             traceback.print_exc(file=sys.stderr)
         rows.append(row)
         print(format_row(row), flush=True)
+        print(format_lost(row), flush=True)
     print(summary(rows))
 
 

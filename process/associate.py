@@ -181,10 +181,12 @@ def reference_distance(poses: list[Pose], points_enu: np.ndarray | None) -> floa
 
 def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
               points_enu: np.ndarray | None, cfg: AssociationConfig = AssociationConfig(),
-              pose_doubt_px: float = 0.0) -> Association:
+              pose_doubt_px: float = 0.0, phi: float | None = None) -> Association:
+    """``phi``: the planes' normal azimuth (rad); by default from the camera path or the
+    curves (``_plane_normal``)."""
     seqs = sorted({cv.seq for cv in curves})
     pose_list = [poses[s] for s in seqs]
-    phi = _plane_normal(curves, poses)
+    phi = _plane_normal(curves, poses) if phi is None else float(phi)
     state = State(np.array([p.R_enu_camera for p in pose_list]),
                   np.array([p.position_enu_m for p in pose_list]), phi, np.zeros(1))
     cam_of = {s: i for i, s in enumerate(seqs)}

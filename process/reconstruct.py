@@ -169,10 +169,12 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     observations: list = []
     eps_sfm = None
     sfm_stats: dict = {}  # pairs matched, seconds of extraction, matching, mapping
+    registered: set[int] | None = None  # the photos SfM placed (None: SfM failed)
     try:
         sfm = run_sfm(jpegs, cal, records, workdir / "sfm", cfg.sfm, progress=progress)
         warnings += sfm.warnings
         poses = dict(sfm.poses)
+        registered = set(sfm.poses)
         for seq in sfm.unregistered:  # a prior without an attitude places no camera
             if seq in priors and not records[seq].extra.get("no_attitude"):
                 poses[seq] = priors[seq]
@@ -211,18 +213,17 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     t = time.monotonic()
     curves = [c for c in sample_curves(segs, camera, cfg.association) if c.seq in poses]
     doubt = 0.0 if eps_sfm is not None else _prior_doubt_px(records, camera)
-    assoc = associate(curves, poses, camera, points_enu, cfg.association, doubt)
-    warnings += assoc.warnings
+    curves, doubt = _registered_curves(curves, registered, doubt, records, camera, cfg,
+                                       warnings)
     # points triangulated from the priors tell where the ground is, but they carry the
     # priors' errors: they take no part in refining the cameras
     points = (point_observations(camera, sorted(poses), points_enu, observations,
                                  cfg.max_points) if eps_sfm is not None else None)
-    problem = build_problem(camera, poses, assoc, records, points, cfg.planes)
-    _drop_ground_structures(problem, assoc, points_enu, cfg, warnings)
-    if eps_sfm is not None:  # on the priors alone every track is off by their doubt
-        _drop_non_parallel(problem, assoc, points_enu, cfg, warnings)
-    _drop_unchecked(problem, assoc, len({c.seq for c in curves}), cfg, warnings)
-    warnings += assoc.ambiguity_warnings({t.group for t in problem.tracks})
+    stages: dict[str, list] = {}
+    _write_association_input(workdir, segs, poses, points_enu, doubt, eps_sfm, registered)
+    assoc, problem = checked_tracks(curves, poses, camera, points_enu, records, points,
+                                    doubt, eps_sfm is not None, cfg, warnings, stages)
+    _write_stages(workdir, stages)
     if not problem.tracks:
         raise ProcessError(f"{log_path}: no wire was seen in two photos; the photos do not "
                            f"overlap on a wire")
@@ -256,6 +257,8 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
         if wr.catenary is None:
             warnings.append(f"wire {len(wires)}: no catenary fits its points")
         wires.append(wr)
+    stages["wires"] = [_members(problem.tracks[w.track].curves) for w in wires]
+    _write_stages(workdir, stages)
     seconds["total"] = time.monotonic() - t_start
     metrics = {"eps_P_initial_px": e_p0, "eps_P_final_px": e_p1, "eps_W_initial": e_w0,
                "eps_W_final": e_w1, "lambda": sol.lambda_, "optimizer": sol.optimizer,
@@ -272,6 +275,121 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
         warnings.append(line)
     return Reconstruction(str(log_path), camera, log.origin, n_total, segs, priors,
                           problem, sol, wires, metrics, warnings, cfg, points_enu)
+
+
+def checked_tracks(curves: list, poses: dict[int, Pose], camera: CameraModel, points_enu,
+                   records: dict, points, doubt_px: float, sfm_cameras: bool,
+                   cfg: ProcessConfig, warnings: list[str], stages: dict | None = None
+                   ) -> tuple[Association, Problem]:
+    """The association and the checks that sort its curve groups into wires: the
+    problem's tracks. ``stages`` (optional) gets each step's groups as lists of
+    ``[seq, wire2d_id]`` (``bench/generalise.py`` tells from them where a true wire was
+    lost)."""
+    stages = {} if stages is None else stages
+    assoc = associate(curves, poses, camera, points_enu, cfg.association, doubt_px)
+    warnings += assoc.warnings
+    stages["association"] = [_members(g) for g in assoc.groups]
+    problem = build_problem(camera, poses, assoc, records, points, cfg.planes)
+    _drop_ground_structures(problem, assoc, points_enu, cfg, warnings)
+    stages["ground"] = [_members(t.curves) for t in problem.tracks]
+    if sfm_cameras:  # on the priors alone every track is off by their doubt
+        _drop_non_parallel(problem, assoc, points_enu, cfg, warnings)
+    stages["non_parallel"] = [_members(t.curves) for t in problem.tracks]
+    _drop_unchecked(problem, assoc, len({c.seq for c in curves}), cfg, warnings)
+    stages["unchecked"] = [_members(t.curves) for t in problem.tracks]
+    warnings += assoc.ambiguity_warnings({t.group for t in problem.tracks})
+    return assoc, problem
+
+
+def _registered_curves(curves: list, registered: set[int] | None, doubt_px: float,
+                       records: dict, camera: CameraModel, cfg: ProcessConfig,
+                       warnings: list[str]) -> tuple[list, float]:
+    """The curves the association may use, and the pose doubt (px) it allows them.
+
+    A photo SfM could not register keeps its pose prior: with standalone GNSS metres and
+    a degree off the model, many px more than any two curves of one wire disagree on the
+    SfM cameras. The association judged all curves with the SfM cameras' tolerance, and
+    such photos' curves joined the wrong wires: random-16 (oblique, 13 of 24 photos
+    registered, priors 2.8 m / 0.6 deg off) had every group mixed and no wire left. So
+    when SfM placed enough photos with curves (``min_photos_per_wire``), only theirs are
+    associated; when it placed fewer, every photo is taken on its prior with the priors'
+    doubt, as when SfM fails."""
+    if registered is None:
+        return curves, doubt_px
+    with_curves = {c.seq for c in curves}
+    placed = with_curves & registered
+    left = sorted(with_curves - registered)
+    if not left:
+        return curves, doubt_px
+    if len(placed) >= min(cfg.min_photos_per_wire, len(with_curves)):
+        warnings.append(f"{len(left)} photo(s) with curves that SfM could not register "
+                        f"({', '.join(map(str, left))}) take no part in the association: "
+                        f"their pose priors are too far off the model to tell one wire "
+                        f"from the next")
+        return [c for c in curves if c.seq in registered], doubt_px
+    return curves, max(doubt_px, _prior_doubt_px(records, camera))
+
+
+def _members(curves) -> list[list[int]]:
+    """A group's curves as ``[seq, wire2d_id]`` (a curve cut in pieces: once)."""
+    return sorted({(int(c.seq), int(c.wire2d_id)) for c in curves})
+
+
+STAGES_FILE = "stages.json"  # in the work folder: each step's curve groups
+ASSOCIATION_INPUT_FILE = "association_input.npz"  # what the association started from
+
+
+def _write_stages(workdir: Path, stages: dict) -> None:
+    import json
+
+    workdir.mkdir(parents=True, exist_ok=True)
+    (workdir / STAGES_FILE).write_text(json.dumps(
+        {k: [[list(m) for m in g] for g in v] for k, v in stages.items()}))
+
+
+def _write_association_input(workdir: Path, segs: dict[int, Wires2D], poses: dict[int, Pose],
+                             points_enu, doubt_px: float, eps_sfm: float | None,
+                             registered: set[int] | None = None) -> None:
+    """The curves, cameras and points the association starts from, so that it can be
+    run again on them alone (``load_association_input``) without segmentation and SfM."""
+    import json
+
+    workdir.mkdir(parents=True, exist_ok=True)
+    curves = [{"seq": s, "id": w.id, "confidence": float(w.confidence),
+               "width_px": float(w.width_px), "points_px": np.asarray(w.points_px).tolist()}
+              for s, ws in segs.items() for w in ws.wires]
+    seqs = sorted(poses)
+    np.savez_compressed(
+        workdir / ASSOCIATION_INPUT_FILE,
+        curves=np.array(json.dumps(curves)),
+        size=np.array([next(iter(segs.values())).width, next(iter(segs.values())).height]),
+        seqs=np.array(seqs, int),
+        R=np.array([poses[s].R_enu_camera for s in seqs]).reshape(-1, 3, 3),
+        c=np.array([poses[s].position_enu_m for s in seqs]).reshape(-1, 3),
+        points_enu=np.zeros((0, 3)) if points_enu is None else np.asarray(points_enu),
+        doubt_px=np.array(doubt_px), sfm=np.array(eps_sfm is not None),
+        registered=np.array(sorted(registered) if registered is not None else [-1], int))
+
+
+def load_association_input(path: Path) -> dict:
+    """What ``_write_association_input`` kept: segs (Wires2D per seq), poses, points_enu,
+    doubt_px, sfm (whether the cameras came from SfM)."""
+    import json
+
+    from .wires2d import Wire2D
+
+    z = np.load(path)
+    w, h = (int(v) for v in z["size"])
+    segs: dict[int, Wires2D] = {}
+    for cv in json.loads(str(z["curves"])):
+        pts = np.asarray(cv["points_px"], float)
+        segs.setdefault(cv["seq"], Wires2D(w, h)).wires.append(Wire2D(
+            cv["id"], pts, np.zeros_like(pts), cv["confidence"], cv["width_px"]))
+    poses = {int(s): Pose(R, c) for s, R, c in zip(z["seqs"], z["R"], z["c"])}
+    reg = [int(v) for v in z["registered"]] if "registered" in z else list(poses)
+    return {"segs": segs, "poses": poses, "points_enu": z["points_enu"],
+            "doubt_px": float(z["doubt_px"]), "sfm": bool(z["sfm"]),
+            "registered": None if reg == [-1] else set(reg)}
 
 
 def _prior_doubt_px(records: dict, camera: CameraModel) -> float:
