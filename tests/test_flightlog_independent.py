@@ -123,3 +123,26 @@ def test_images_numbered_otherwise_join_their_captures_on_the_timestamp(tmp_path
     write_minimal(tmp_path / "ok.mcap")
     ok = FlightLog.open(tmp_path / "ok.mcap")
     assert not any("photo(s)" in w for w in ok.warnings), ok.warnings
+
+
+def test_photos_decode_as_stored_whatever_their_exif_orientation() -> None:
+    """A phone held upright tags its JPEG 'rotate 90' (EXIF orientation 6) and stores the
+    pixels landscape; the calibration and COLMAP take the stored pixels, so must we (OpenCV
+    on its own turns the image: the photo then 'does not match the calibration')."""
+    import io
+
+    from PIL import Image
+
+    from capture.flightlog.reader import Photo
+
+    stored = np.zeros((30, 80, 3), np.uint8)
+    stored[:, :8] = 255  # a bright band on the left, as stored
+    for tag in (1, 3, 6, 8):
+        im = Image.fromarray(stored)
+        exif = im.getexif()
+        exif[0x0112] = tag
+        buf = io.BytesIO()
+        im.save(buf, "JPEG", exif=exif.tobytes(), quality=95)
+        img = Photo(1, T, "jpeg", buf.getvalue(), None).decode()
+        assert img.shape == (30, 80, 3), tag
+        assert img[:, :8].mean() > 200 and img[:, -8:].mean() < 50, tag

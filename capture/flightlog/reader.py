@@ -107,16 +107,22 @@ class Photo:
     log_path: str = ""
 
     def decode(self, flags: int = cv2.IMREAD_COLOR) -> np.ndarray:
-        """The image as a numpy array (BGR by default); a typed error if it does not decode."""
+        """The image as a numpy array (BGR by default); a typed error if it does not decode.
+
+        The pixels as stored: an EXIF orientation tag (a phone held upright writes 6) is
+        not applied, as the calibration (its width and height, K) and COLMAP, which reads
+        the photos for SfM, both take them (OpenCV would turn the image: every such photo
+        'did not match the calibration', or a tag 3 turned one by 180 deg unnoticed)."""
         buf = np.frombuffer(self.data, dtype=np.uint8)
+        flags |= cv2.IMREAD_IGNORE_ORIENTATION
         try:
             img = cv2.imdecode(buf, flags) if buf.size else None
         except cv2.error as exc:  # e.g. a reduced-size decode of a 1x1 PNG
-            if flags == cv2.IMREAD_COLOR:
+            if flags == cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION:
                 raise UndecodableImageError(
                     self.log_path, self.seq, f"photo seq {self.seq} ({len(self.data)} bytes) "
                     f"does not decode as {self.format} ({exc.err})") from None
-            img = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+            img = cv2.imdecode(buf, cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
         if img is None:
             raise UndecodableImageError(
                 self.log_path,
