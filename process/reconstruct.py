@@ -172,7 +172,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     registered: set[int] | None = None  # the photos SfM placed (None: SfM failed)
     try:
         sfm = run_sfm(jpegs, cal, records, workdir / "sfm", cfg.sfm, progress=progress)
-        warnings += sfm.warnings
+        warnings += sfm.warnings + sfm.notes
         poses = dict(sfm.poses)
         registered = set(sfm.poses)
         for seq in sfm.unregistered:  # a prior without an attitude places no camera

@@ -77,6 +77,11 @@ class SfmConfig:
     # choices); None: COLMAP's own (time-seeded, another model every run)
     seed: int | None = 0
     gravity_weight: float = 1.0  # of gravity against positions, beyond their sigmas
+    # the priors' positions (with their sigmas) as terms of the mapper's bundle adjustment
+    # (COLMAP's use_prior_position): the model's shape then follows RTK-good centres
+    # instead of drifting along a straight pass (random-5, 24 photos, RTK: the SfM centres
+    # 0.116 m rms off the true ones after the best similarity, the priors 0.049 m)
+    prior_positions: bool = False
 
 
 @dataclass
@@ -102,6 +107,9 @@ class SfmResult:
     init_min_tri_angle_deg: float
     alignment: Similarity | None
     warnings: list[str] = field(default_factory=list)
+    # what the model cannot pin down, said to the user though nothing failed (the roll
+    # about a straight flight path: roll_about_path)
+    notes: list[str] = field(default_factory=list)
     seconds: float = 0.0
     # extraction_s, matching_s, mapping_s, pairs, pairs_exhaustive
     stats: dict[str, float] = field(default_factory=dict)
@@ -192,6 +200,8 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
         options.ba_refine_principal_point = False
         options.ba_refine_extra_params = False
         options.mapper.init_min_tri_angle = angle
+        if cfg.prior_positions and _write_position_priors(db, names, priors) >= 3:
+            options.use_prior_position = True
         out = workdir / f"sparse_{angle:g}"
         shutil.rmtree(out, ignore_errors=True)
         out.mkdir()
@@ -228,8 +238,37 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
     else:
         _apply(result, result.alignment)
         _check_vertical(result, priors)
+        roll = roll_about_path(result.poses, priors, result.points_enu)
+        if roll is not None:
+            result.stats.update(roll.stats())
+            if roll.warning:
+                result.notes.append(roll.warning)
     result.seconds = time.monotonic() - start
     return result
+
+
+def _write_position_priors(db: Path, names: dict[str, int],
+                           priors: dict[int, CaptureRecord]) -> int:
+    """The priors' centres and covariances (enu, their sigmas) into the database's pose
+    priors, for the mapper's bundle adjustment; how many were written."""
+    import pycolmap
+
+    n = 0
+    with pycolmap.Database.open(str(db)) as d:
+        d.clear_pose_priors()
+        for im in d.read_all_images():
+            rec = priors.get(names.get(im.name, -1))
+            if rec is None or rec.extra.get("no_fix"):
+                continue
+            pp = pycolmap.PosePrior()
+            pp.corr_data_id = im.data_id
+            pp.coordinate_system = pycolmap.PosePriorCoordinateSystem.CARTESIAN
+            pp.position = np.asarray(rec.position_enu_m, float)
+            sig = np.maximum(np.asarray(rec.position_sigma_or_assumed_m, float), 1e-3)
+            pp.position_covariance = np.diag(sig ** 2)
+            d.write_pose_prior(pp)
+            n += 1
+    return n
 
 
 def _key(*parts) -> str:
@@ -451,6 +490,77 @@ def _apply(result: SfmResult, sim: Similarity) -> None:
                     for seq, p in result.poses.items()}
     if len(result.points_enu):
         result.points_enu = sim.point(result.points_enu)
+
+
+@dataclass
+class PathRoll:
+    """How well the model's roll about the flight path is known after the alignment."""
+
+    from_positions_deg: float  # 1 sigma, from the centres' spread off the path's axis
+    from_gravity_deg: float  # 1 sigma, the attitude priors' gravity (their white part)
+    scene_m: float  # median distance from the SfM points to their nearest camera
+    position_sigma_m: float  # the priors' median position sigma
+
+    @property
+    def sigma_deg(self) -> float:
+        return float(1.0 / np.sqrt(self.from_positions_deg ** -2.0
+                                   + self.from_gravity_deg ** -2.0))
+
+    @property
+    def scene_error_m(self) -> float:
+        return float(self.scene_m * np.radians(self.sigma_deg))
+
+    @property
+    def warning(self) -> str | None:
+        """Said when the attitude priors, not the centres, set the roll and what it leaves
+        at the scene's distance exceeds the priors' own position sigma: then the wires'
+        georeference is worse than the priors suggest. Measured (bench/accuracy.py): on
+        straight passes with RTK priors the common rotation left after the alignment lies
+        about the path (random-5: 0.443 of 0.444 deg, random-24: 0.271 of 0.284 deg) and
+        makes most of the wires' error (0.44 -> 0.087 m and 0.15 -> 0.079 m once it is
+        removed); neither the centres nor the wires' vertical planes pin it down."""
+        if (self.from_positions_deg <= self.from_gravity_deg
+                or self.scene_error_m <= self.position_sigma_m):
+            return None
+        return (f"the photos were taken along a straight line: the model's roll about it "
+                f"rests on the attitude priors alone (+-{self.sigma_deg:.2f} deg, more if "
+                f"they share a bias), which at the scene's {self.scene_m:.0f} m is "
+                f"+-{self.scene_error_m:.2f} m, beyond the positions' "
+                f"{self.position_sigma_m:.2f} m; a second pass at another height or offset, "
+                f"or ground control points (--gcp), would fix it")
+
+    def stats(self) -> dict[str, float]:
+        return {"roll_sigma_deg": round(self.sigma_deg, 4),
+                "roll_from_positions_deg": round(min(self.from_positions_deg, 180.0), 4),
+                "roll_from_gravity_deg": round(min(self.from_gravity_deg, 180.0), 4),
+                "roll_scene_error_m": round(self.scene_error_m, 4)}
+
+
+def roll_about_path(poses: dict[int, Pose], priors: dict[int, CaptureRecord],
+                    points_enu: np.ndarray) -> PathRoll | None:
+    """The sigma of the model's rotation about the flight path's axis (the centres' main
+    direction), from what the alignment used: the priors' centres (each one's distance
+    from that axis over its sigma) and their gravity directions (each attitude sigma,
+    for the share of the axis across the vertical). Independent errors only: a bias the
+    attitude priors share is not averaged away by more photos."""
+    seqs = [s for s in poses if s in priors and not priors[s].extra.get("no_fix")]
+    if len(seqs) < 3 or not len(points_enu):
+        return None
+    c = np.array([poses[s].position_enu_m for s in seqs])
+    d = c - c.mean(axis=0)
+    u = np.linalg.svd(d, full_matrices=False)[2][0]
+    r2 = np.sum((d - np.outer(d @ u, u)) ** 2, axis=1)
+    sig_p = np.array([np.mean(priors[s].position_sigma_or_assumed_m) for s in seqs])
+    info_pos = float(np.sum(r2 / np.maximum(sig_p, 1e-3) ** 2))
+    across_vertical = 1.0 - float(u[2]) ** 2
+    info_g = sum(across_vertical / np.radians(max(priors[s].attitude_sigma_or_assumed_deg,
+                                                   0.01)) ** 2
+                 for s in seqs if priors[s].gravity_or_from_attitude_camera is not None)
+    pts = np.asarray(points_enu, float)[:: max(1, len(points_enu) // 2000)]
+    near = np.min(np.linalg.norm(pts[:, None] - c[None], axis=2), axis=1)
+    deg = lambda info: float(np.degrees(1.0 / np.sqrt(info))) if info > 0 else np.inf
+    return PathRoll(deg(info_pos), deg(info_g), float(np.median(near)),
+                    float(np.median(sig_p)))
 
 
 def _check_vertical(result: SfmResult, priors: dict[int, CaptureRecord]) -> None:
