@@ -147,6 +147,10 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
             warnings.append(f"photo {photo.seq}: {image.shape[1]}x{image.shape[0]} does not "
                             f"match the calibration ({camera.width}x{camera.height}); skipped")
             continue
+        if replace(log.calibration_at(photo.stamp_ns), stamp_ns=0) != replace(cal, stamp_ns=0):
+            warnings.append(f"photo {photo.seq}: taken under another camera calibration than "
+                            f"most photos (the log's calibration changed in flight); skipped")
+            continue
         wires = segment(image, cfg.segmentation)
         wires.strength = None
         segs[photo.seq] = wires

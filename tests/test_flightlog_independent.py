@@ -21,8 +21,8 @@ from capture.flightlog import FlightLog
 T = 1_700_000_000_000_000_000
 
 
-def write_minimal(path: Path, image_sequence=lambda seq: seq, capture_offset_ns: int = 0
-                  ) -> bytes:
+def write_minimal(path: Path, image_sequence=lambda seq: seq, capture_offset_ns: int = 0,
+                  calibrations: tuple[tuple[int, float], ...] = ((T, 70.0),)) -> bytes:
     """Two photos (seq 7, 8) with their captures; ``image_sequence``: the MCAP sequence
     the writer gives each image (the contract: the photo's seq); ``capture_offset_ns``:
     the captures' stamp_ns that far from their image's timestamp (the contract: 0)."""
@@ -45,11 +45,13 @@ def write_minimal(path: Path, image_sequence=lambda seq: seq, capture_offset_ns:
         cal_ch = w.register_channel("/camera/calibration", "protobuf", cal_schema)
         img_ch = w.register_channel("/camera/image", "protobuf", img_schema)
         cap_ch = w.register_channel("/camera/capture", "json", cap_schema)
-        cal = CameraCalibration(width=80, height=60, distortion_model="plumb_bob",
-                                D=[0, 0, 0, 0, 0], K=[70, 0, 40, 0, 70, 30, 0, 0, 1],
-                                frame_id="camera")
-        cal.timestamp.FromNanoseconds(T)
-        w.add_message(cal_ch, log_time=T, data=cal.SerializeToString(), publish_time=T)
+        for when, fx in calibrations:  # (stamp, focal length px): a zoom changes it
+            cal = CameraCalibration(width=80, height=60, distortion_model="plumb_bob",
+                                    D=[0, 0, 0, 0, 0], K=[fx, 0, 40, 0, fx, 30, 0, 0, 1],
+                                    frame_id="camera")
+            cal.timestamp.FromNanoseconds(when)
+            w.add_message(cal_ch, log_time=when, data=cal.SerializeToString(),
+                          publish_time=when)
         for seq in (7, 8):
             stamp = T + seq * 10**9
             msg = CompressedImage(frame_id="camera", format="jpeg", data=jpeg)
@@ -146,3 +148,40 @@ def test_photos_decode_as_stored_whatever_their_exif_orientation() -> None:
         img = Photo(1, T, "jpeg", buf.getvalue(), None).decode()
         assert img.shape == (30, 80, 3), tag
         assert img[:, :8].mean() > 200 and img[:, -8:].mean() < 50, tag
+
+
+def test_the_calibration_in_force_for_each_photo(tmp_path: Path) -> None:
+    """A calibration sent again only when it changes (the contract): each photo has the
+    one in force at its time, and the log's calibration is the one most photos share."""
+    path = tmp_path / "zoom.mcap"
+    # photos at T + 7 s and T + 8 s; the camera zoomed between them, and again later
+    write_minimal(path, calibrations=((T, 70), (T + int(7.5e9), 90), (T + 20 * 10**9, 100)))
+    log = FlightLog.open(path)
+    assert [c.fx for c in log.calibrations] == [70, 90, 100]
+    assert log.calibration_at(T + 7 * 10**9).fx == 70
+    assert log.calibration_at(T + 8 * 10**9).fx == 90
+    assert log.calibration_at(T - 1).fx == 70  # before any: the earliest
+    assert log.calibration.fx == 70  # one photo each: the first of the tie
+    write_minimal(path, calibrations=((T, 70), (T + int(7.5e9), 90)))
+    assert FlightLog.open(path).calibration.fx == 70
+    write_minimal(path, calibrations=((T, 70), (T + int(6.5e9), 90)))  # both photos zoomed
+    assert FlightLog.open(path).calibration.fx == 90
+
+
+def test_process_skips_a_photo_under_another_calibration(tmp_path: Path) -> None:
+    """`process` solves with one calibration: a photo taken after a zoom is left out and
+    said, never measured with the wrong K."""
+    from capture.errors import WirescanError
+    from process.reconstruct import reconstruct
+    from process.run_record import RunRecord
+
+    path = tmp_path / "zoom.mcap"
+    write_minimal(path, calibrations=((T, 70), (T + int(7.5e9), 90)))
+    record = RunRecord(str(path))
+    try:  # two 80x60 photos, one left: the run ends early, its warnings kept
+        reconstruct(path, tmp_path / "work", record=record, progress=lambda t: None)
+    except WirescanError:
+        pass
+    assert any(w.startswith("photo 8: taken under another camera calibration")
+               for w in record.warnings), record.warnings
+    assert not any(w.startswith("photo 7: taken under") for w in record.warnings)

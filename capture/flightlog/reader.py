@@ -564,8 +564,26 @@ class FlightLog:
 
     @property
     def calibration(self) -> Calibration:
-        """The calibration in force for most of the flight (the first one)."""
-        return self.calibrations[0]
+        """The calibration in force for most photos (the first one where they tie, or
+        where the log has no photos)."""
+        if len(self.calibrations) == 1 or not self.photos:
+            return self.calibrations[0]
+        counts = [0] * len(self.calibrations)
+        for p in self.photos:
+            counts[self._calibration_index(p.stamp_ns)] += 1
+        return self.calibrations[counts.index(max(counts))]
+
+    def calibration_at(self, stamp_ns: int) -> Calibration:
+        """The calibration in force at ``stamp_ns``: the latest one stamped at or before
+        it (the earliest, before any; a writer may write them in any order)."""
+        return self.calibrations[self._calibration_index(stamp_ns)]
+
+    def _calibration_index(self, stamp_ns: int) -> int:
+        before = [i for i, c in enumerate(self.calibrations) if c.stamp_ns <= stamp_ns]
+        if not before:
+            return min(range(len(self.calibrations)),
+                       key=lambda i: self.calibrations[i].stamp_ns)
+        return max(before, key=lambda i: (self.calibrations[i].stamp_ns, i))
 
     def capture_for(self, seq: int, stamp_ns: int) -> CaptureRecord | None:
         return self._captures_by_key.get((seq, stamp_ns))
