@@ -462,8 +462,18 @@ def _drop_non_parallel(problem: Problem, assoc: Association, points_enu, cfg: Pr
     phis = np.array([f[0] for f in fits])
     med = float(np.nanmedian(phis)) if np.isfinite(phis).any() else 0.0
     keep = []
-    for t, (phi, res_px, h) in zip(problem.tracks, fits):
+    for ti, (t, (phi, res_px, h)) in enumerate(zip(problem.tracks, fits)):
         off = abs(np.degrees(np.angle(np.exp(1j * (phi - med)))))
+        if (h is None or h >= cfg.min_wire_height_m) and not (
+                off <= cfg.max_azimuth_spread_deg and res_px <= cfg.max_wire_residual_px):
+            rescued = _rescue(problem, t, med, points_enu, cfg)
+            if rescued is not None:
+                left = t.photos - rescued[0].photos
+                t.curves = rescued[0].curves
+                phi, res_px, h = rescued[1]
+                off = abs(np.degrees(np.angle(np.exp(1j * (phi - med)))))
+                warnings.append(f"the curves of {left} photo(s) taken for one wire belong "
+                                f"to another (the rest fits one catenary); left out of it")
         if h is not None and h < cfg.min_wire_height_m:
             warnings.append(_low_curve(t, h))
         elif off > cfg.max_azimuth_spread_deg:
@@ -475,6 +485,41 @@ def _drop_non_parallel(problem: Problem, assoc: Association, points_enu, cfg: Pr
         else:
             keep.append(t)
     _keep_tracks(problem, keep, assoc, cfg.planes)
+
+
+def _rescue(problem: Problem, track: Track, median_phi: float, points_enu,
+            cfg: ProcessConfig) -> tuple[Track, tuple] | None:
+    """A track that runs off the other wires' direction or fits no catenary, without the
+    photos whose curves lie furthest off its fit, one photo at a time, while it keeps
+    ``min_photos_per_wire`` photos: the track (and its fit) that passes both tests, or
+    None. The association joins the curves of a wire that only two photos see (the far
+    layer of a hand-held walk) onto a near wire that they do not overlap along it; then no
+    catenary fits the whole and the stray test, which asks 3x the others' median residual,
+    cannot tell (random-4: two 9-photo tracks at 14.4 and 10.5 px, the two foreign curves
+    at 24.9 and 14.8 px, their own 2.7-31 px)."""
+    cur = replace(track, curves=list(track.curves))
+    for _ in range(max(0, track.photos - cfg.min_photos_per_wire)):
+        try:
+            single, sol = _fit_alone(problem, cur, cfg)
+        except ValueError:
+            return None
+        r = np.abs(sol.wire_residuals_px)
+        ends = np.cumsum([len(c.rays) for c in cur.curves])
+        per_seq: dict[int, list[float]] = {}
+        for c, part in zip(cur.curves, np.split(r, ends[:-1])):
+            per_seq.setdefault(c.seq, []).extend(part.tolist())
+        worst = max(per_seq, key=lambda s: float(np.median(per_seq[s])))
+        cur = replace(cur, curves=[c for c in cur.curves if c.seq != worst])
+        try:
+            single, sol = _fit_alone(problem, cur, cfg)
+        except ValueError:
+            return None
+        wr = fit_wire(single, sol.state, 0, sol.catenaries[0])
+        off = abs(np.degrees(np.angle(np.exp(1j * (sol.state.phi - median_phi)))))
+        if off <= cfg.max_azimuth_spread_deg and wr.residual_px <= cfg.max_wire_residual_px:
+            return cur, (sol.state.phi, wr.residual_px,
+                         height_above_ground(wr.points_enu, points_enu))
+    return None
 
 
 def _fit_alone(problem: Problem, track: Track, cfg: ProcessConfig
