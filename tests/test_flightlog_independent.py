@@ -13,6 +13,7 @@ import numpy as np
 from conftest import run_cli
 from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
@@ -22,10 +23,12 @@ T = 1_700_000_000_000_000_000
 
 
 def write_minimal(path: Path, image_sequence=lambda seq: seq, capture_offset_ns: int = 0,
-                  calibrations: tuple[tuple[int, float], ...] = ((T, 70.0),)) -> bytes:
+                  calibrations: tuple[tuple[int, float], ...] = ((T, 70.0),),
+                  captures: bool = True, camera_poses: bool = False) -> bytes:
     """Two photos (seq 7, 8) with their captures; ``image_sequence``: the MCAP sequence
     the writer gives each image (the contract: the photo's seq); ``capture_offset_ns``:
-    the captures' stamp_ns that far from their image's timestamp (the contract: 0)."""
+    the captures' stamp_ns that far from their image's timestamp (the contract: 0);
+    ``camera_poses``: also each photo's /camera/pose (foxglove.PoseInFrame in enu)."""
     img = np.full((60, 80, 3), 200, np.uint8)
     cv2.line(img, (0, 30), (79, 25), (20, 20, 20), 2)
     jpeg = cv2.imencode(".jpg", img)[1].tobytes()
@@ -45,6 +48,9 @@ def write_minimal(path: Path, image_sequence=lambda seq: seq, capture_offset_ns:
         cal_ch = w.register_channel("/camera/calibration", "protobuf", cal_schema)
         img_ch = w.register_channel("/camera/image", "protobuf", img_schema)
         cap_ch = w.register_channel("/camera/capture", "json", cap_schema)
+        pose_ch = w.register_channel("/camera/pose", "protobuf", w.register_schema(
+            "foxglove.PoseInFrame", "protobuf",
+            build_file_descriptor_set(PoseInFrame).SerializeToString()))
         for when, fx in calibrations:  # (stamp, focal length px): a zoom changes it
             cal = CameraCalibration(width=80, height=60, distortion_model="plumb_bob",
                                     D=[0, 0, 0, 0, 0], K=[fx, 0, 40, 0, fx, 30, 0, 0, 1],
@@ -58,10 +64,19 @@ def write_minimal(path: Path, image_sequence=lambda seq: seq, capture_offset_ns:
             msg.timestamp.FromNanoseconds(stamp)
             w.add_message(img_ch, log_time=stamp, data=msg.SerializeToString(),
                           publish_time=stamp, sequence=image_sequence(seq))
-            cap = {"seq": seq, "stamp_ns": stamp + capture_offset_ns, "position_enu_m": [seq, 0, 2],
-                   "q_enu_camera_xyzw": [0, 0, 0, 1], "their_own_field": "kept"}
-            w.add_message(cap_ch, log_time=stamp, data=json.dumps(cap).encode(),
-                          publish_time=stamp, sequence=seq)
+            cap = {"seq": seq, "stamp_ns": stamp + capture_offset_ns,
+                   "position_enu_m": [seq, 0, 2], "q_enu_camera_xyzw": [0, 0, 0, 1],
+                   "their_own_field": "kept"}
+            if captures:
+                w.add_message(cap_ch, log_time=stamp, data=json.dumps(cap).encode(),
+                              publish_time=stamp, sequence=seq)
+            if camera_poses:
+                pose = PoseInFrame(frame_id="enu")
+                pose.timestamp.FromNanoseconds(stamp)
+                pose.pose.position.x, pose.pose.position.z = seq, 2.0
+                pose.pose.orientation.w = 1.0
+                w.add_message(pose_ch, log_time=stamp, data=pose.SerializeToString(),
+                              publish_time=stamp, sequence=seq)
         w.finish()
     return jpeg
 
@@ -185,3 +200,24 @@ def test_process_skips_a_photo_under_another_calibration(tmp_path: Path) -> None
     assert any(w.startswith("photo 8: taken under another camera calibration")
                for w in record.warnings), record.warnings
     assert not any(w.startswith("photo 7: taken under") for w in record.warnings)
+
+
+def test_a_photo_without_capture_takes_its_prior_from_camera_pose(tmp_path: Path) -> None:
+    """A writer that sends the viewers' /camera/pose (the contract: the same prior) but
+    no /camera/capture: the photos still have their priors, sigmas assumed, said once."""
+    path = tmp_path / "poses.mcap"
+    write_minimal(path, captures=False, camera_poses=True)
+    log = FlightLog.open(path)
+    photos = list(log.iter_photos())
+    assert all(p.capture is not None for p in photos)
+    assert photos[1].capture.position_enu_m == (8.0, 0.0, 2.0)
+    assert photos[1].capture.q_enu_camera_xyzw == (0.0, 0.0, 0.0, 1.0)
+    assert photos[1].capture.extra == {"prior_source": "/camera/pose"}
+    said = [w for w in log.warnings if "/camera/pose" in w]
+    assert len(said) == 1 and said[0].startswith("2 photo(s) without a capture record"), said
+    assert not any("no capture record: no pose prior" in w for w in log.warnings)
+    # with both, the capture record is the prior (its fields, its sigmas)
+    write_minimal(path, camera_poses=True)
+    log = FlightLog.open(path)
+    assert list(log.iter_photos())[1].capture.extra == {"their_own_field": "kept"}
+    assert not any("/camera/pose" in w for w in log.warnings)

@@ -21,6 +21,7 @@ import os
 from array import array
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import cv2
 import numpy as np
@@ -133,7 +134,29 @@ class Photo:
 
 
 _INDEXED_TOPICS = {contract.TOPIC_IMAGE, contract.TOPIC_CAPTURE, contract.TOPIC_CALIBRATION,
-                   contract.TOPIC_EVENT}
+                   contract.TOPIC_EVENT, contract.TOPIC_CAMERA_POSE}
+
+
+def _pose_fields(msg: Any, publish_ns: int) -> tuple[int, tuple, tuple] | None:
+    """(stamp, position, q_xyzw) of a ``foxglove.PoseInFrame`` in ``enu`` (protobuf or its
+    JSON form), None for one in another frame or without a usable pose."""
+    if isinstance(msg, dict):
+        if msg.get("frame_id") != "enu":
+            return None
+        ts, pose = msg.get("timestamp") or {}, msg.get("pose") or {}
+        stamp = int(ts["sec"]) * 10**9 + int(ts.get("nsec", 0)) if "sec" in ts else publish_ns
+        pos, q = pose.get("position") or {}, pose.get("orientation") or {}
+        p = tuple(float(pos.get(k, 0.0)) for k in "xyz")
+        r = tuple(float(q.get(k, 0.0)) for k in "xyzw")
+    else:
+        if getattr(msg, "frame_id", None) != "enu":
+            return None
+        stamp = msg.timestamp.ToNanoseconds() if msg.HasField("timestamp") else publish_ns
+        pp, qq = msg.pose.position, msg.pose.orientation
+        p, r = (pp.x, pp.y, pp.z), (qq.x, qq.y, qq.z, qq.w)
+    if not all(math.isfinite(v) for v in p + r) or sum(v * v for v in r) < 1e-12:
+        return None
+    return stamp, p, r
 
 
 class FlightLog:
@@ -161,6 +184,9 @@ class FlightLog:
         # writer's sequence numbers are not the photos' seq (see _join_photos)
         self._photo_seq: dict[tuple[int, int], int] = {}
         self._joined_captures: set[int] = set()  # id() of the captures a photo took
+        # /camera/pose messages (stamp, position, q): the prior of a photo without a
+        # capture record (a writer that sends the viewers' topic only)
+        self._camera_poses: list[tuple[int, tuple, tuple]] = []
 
     # ------------------------------------------------------------------ opening
     @classmethod
@@ -277,6 +303,10 @@ class FlightLog:
                 return record.sequence
             if topic == contract.TOPIC_CAPTURE:
                 self.captures.append(CaptureRecord.from_json(msg))
+            elif topic == contract.TOPIC_CAMERA_POSE:
+                pose = _pose_fields(msg, record.publish_time)
+                if pose is not None:
+                    self._camera_poses.append(pose)
             elif topic == contract.TOPIC_CALIBRATION:
                 cal = foxglove.calibration_from_message(msg)
                 if not (cal.width > 0 and cal.height > 0 and len(cal.K) == 9 and
@@ -412,8 +442,33 @@ class FlightLog:
                 f"{renumbered} photo(s) without a capture record shared a seq with another "
                 "photo: numbered anew in time order")
 
+    def _priors_from_camera_pose(self) -> None:
+        """A photo without a capture record takes its prior from the ``/camera/pose`` of
+        its exact timestamp (the contract: the same prior, for viewers), with no sigmas
+        (taken as the stand-ins) and no gravity (from the attitude); said once."""
+        if not self._camera_poses:
+            return
+        poses = {stamp: (p, q) for stamp, p, q in self._camera_poses}
+        taken = []
+        for ph in self.photos:
+            key = (ph.seq, ph.stamp_ns)
+            if key in self._captures_by_key or ph.stamp_ns not in poses:
+                continue
+            p, q = poses[ph.stamp_ns]
+            self._captures_by_key[key] = CaptureRecord(
+                seq=ph.seq, stamp_ns=ph.stamp_ns, position_enu_m=p, q_enu_camera_xyzw=q,
+                extra={"prior_source": contract.TOPIC_CAMERA_POSE})
+            taken.append(ph.seq)
+        if taken:
+            sx, sy, sz = ASSUMED_POSITION_SIGMA_M
+            self.warnings.append(
+                f"{len(taken)} photo(s) without a capture record (seq {_ranges(taken)}) take "
+                f"their prior from {contract.TOPIC_CAMERA_POSE}, without sigmas: taken as "
+                f"{sx:g}/{sy:g}/{sz:g} m and {ASSUMED_ATTITUDE_SIGMA_DEG:g} deg")
+
     def _join_and_warn(self) -> None:
         self._join_photos()
+        self._priors_from_camera_pose()
         for p in self.photos:
             if (p.seq, p.stamp_ns) not in self._captures_by_key:
                 self.warnings.append(f"photo seq {p.seq} has no capture record: no pose prior")
