@@ -49,7 +49,9 @@ simulator's renders of seeds < 1000, each data set dealt round the folds):
       length; process/segment_ridge.py): --detector-cv chooses one of DETECTOR_GRID per
       outer fold on its training folds only (printed below with the inner scores); the
       shipped RidgeConfig is the grid entry the same objective picks on all four sets
-      (printed as "all sets"); without --detector-cv they are the shipped values
+      (printed as "all sets"), unless it leads the shipped entry by less than 0.005 (the
+      spread between the inner folds' picks; round 2: length 0.10 at 0.859 vs 0.857,
+      kept at 0.15); without --detector-cv they are the shipped values
   detector constants outside the grid (link angle 25 deg, group angle 8 deg, min segment
       12 px, coverage 0.35, residual 1.5 px, refine radius 4 px): set by hand on PLDM and
       the simulator in earlier rounds, not cross-validated
@@ -76,14 +78,20 @@ simulator's renders of seeds < 1000, each data set dealt round the folds):
 # RidgeConfig's defaults; every other entry changes one constant (a coordinate grid: a full
 # product of 7 constants would be 100+ detection passes, 3 min each on 2 shared cores).
 DETECTOR_GRID: dict[str, dict] = {
-    "shipped": {},  # sigmas 1.0/1.6/2.6, hysteresis 90/98, grouping 3 px, length 0.15
-    "sigma+4.2": {"sigmas_px": (1.0, 1.6, 2.6, 4.2)},  # thick cables near the camera
-    "hyst 85/97": {"low_percentile": 85.0, "high_percentile": 97.0},
-    "hyst 93/99": {"low_percentile": 93.0, "high_percentile": 99.0},
-    "group 5px": {"group_distance_px": 5.0},
-    "gap 0.25": {"max_gap_frac": 0.25},  # pieces linked across a pole's clutter
+    "shipped": {},  # sigmas 1.0/1.6/2.6, hysteresis 85/97, grouping 3 px, length 0.15
+    "hyst 90/98": {"low_percentile": 90.0, "high_percentile": 98.0},  # shipped before
+    "hyst 80/96": {"low_percentile": 80.0, "high_percentile": 96.0},
     "length 0.10": {"min_length_frac": 0.10},  # short dead-end spans
 }
+# Round 1 of this grid (shipped then 90/98; the same folds and objective), entries since
+# dropped because every outer fold's training folds scored them below the shipped setting
+# or within 0.01 of it (inner objective, folds 0-4):
+ROUND1 = """  round 1 (shipped 90/98): shipped 0.845 0.828 0.850 0.840 0.829
+      hyst 85/97 0.865 0.854 0.854 0.858 0.843 (chosen in folds 0-3 -> now shipped)
+      length 0.10 0.848 0.850 0.844 0.852 0.844 (chosen in fold 4)
+      hyst 93/99 0.792 0.796 0.777 0.785 0.769   sigma+4.2 (ridge scale 4.2 px added)
+      0.817 0.825 0.842 0.847 0.836   group 5px 0.806 0.813 0.833 0.824 0.808
+      gap 0.25 x diagonal 0.841 0.826 0.850 0.834 0.828: dropped"""
 
 
 def candidate_config(overrides: dict | None = None) -> SegmentConfig:
@@ -420,6 +428,7 @@ def main() -> None:
     photos = load(REAL + (() if args.no_sim_folds else ("sim",)))
     items = candidates(photos)
     print(PROVENANCE)
+    print(ROUND1)
     heuristic = [dataclasses.replace(it["wires"], wires=[
         dataclasses.replace(w, confidence=w.extra["heuristic"]) for w in it["wires"].wires
         if w.length_px >= RidgeConfig().fallback_min_length_frac * np.hypot(

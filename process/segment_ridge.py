@@ -31,8 +31,12 @@ CANDIDATES_PER_WIRE = 2  # the classifier sees up to twice as many curves as are
 class RidgeConfig:
     sigmas_px: tuple[float, ...] = (1.0, 1.6, 2.6)
     polarity: str = "both"  # "both", "dark" (wire darker than background) or "bright"
-    low_percentile: float = 90.0  # hysteresis, over the candidate centre points
-    high_percentile: float = 98.0
+    # hysteresis, over the candidate centre points: 85/97 was chosen by the nested
+    # cross-validation of bench/segmentation.py --detector-cv (PLDM, mendeley-pl, TTPLA and
+    # simulator renders of seeds < 1000): picked in 4 of 5 outer folds over 90/98 (the
+    # earlier hand-set value) and 93/99, inner objective 0.843-0.865 vs 0.828-0.850
+    low_percentile: float = 85.0
+    high_percentile: float = 97.0
     link_angle_deg: float = 25.0  # neighbours link only if their directions agree
     min_segment_px: float = 12.0
     group_angle_deg: float = 8.0
