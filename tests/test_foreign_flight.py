@@ -14,6 +14,10 @@ capture at the end). The chain must find the same wires as from our own log.
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
+import time
+from itertools import pairwise
 from pathlib import Path
 
 import cv2
@@ -92,6 +96,27 @@ def rewrite_foreign(src: Path, dst: Path) -> int:
     return len(images)
 
 
+# issue 14's "no stage is silent for more than 10 s": the terminal's heartbeat says what
+# still runs after 5 s without news; measured here at load ~5: the longest gap 5.9 s
+SILENCE_LIMIT_S = 10.0
+
+
+def run_cli_timed(*args: str, timeout: float) -> tuple[int, list[tuple[float, str]]]:
+    """The real entry point in a child process; its exit code and every stderr line with
+    the time it arrived (s from the start; the start and the end count as lines)."""
+    t0 = time.monotonic()
+    proc = subprocess.Popen([sys.executable, "-m", "capture.cli", *args], text=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    lines = [(0.0, "(start)")]
+    assert proc.stderr is not None
+    for line in proc.stderr:
+        lines.append((time.monotonic() - t0, line.rstrip()))
+        assert time.monotonic() - t0 < timeout, lines[-5:]
+    rc = proc.wait(timeout=max(1.0, timeout - (time.monotonic() - t0)))
+    lines.append((time.monotonic() - t0, "(end)"))
+    return rc, lines
+
+
 # our own log's wires and the other writer's: the photos' pixels are the same (PNG of the
 # decoded JPEG), the chain is repeatable to 1 mm (tests/test_repeatable.py) and the
 # gravity derived from the attitude equals the one our writer stores up to rounding, so
@@ -116,10 +141,13 @@ def test_a_flight_from_another_writer_gives_the_same_wires(tmp_path: Path) -> No
            f"{n} decode" in seen.stdout
     results = {}
     for name, log in (("own", tmp_path / "sim" / "flight.mcap"), ("foreign", foreign)):
-        done = run_cli("process", str(log), "-o", str(tmp_path / name),
-                       "--no-dense-surface", timeout=1200)
-        assert done.returncode == 0, f"{name}: {done.stderr}"
+        rc, lines = run_cli_timed("process", str(log), "-o", str(tmp_path / name),
+                                  "--no-dense-surface", timeout=1200)
+        assert rc == 0, f"{name}: " + "\n".join(text for _, text in lines[-20:])
         results[name] = json.loads((tmp_path / name / "reconstruction.json").read_text())
+        # issue 14: no stage silent for more than 10 s (a heartbeat says what still runs)
+        gaps = [(b[0] - a[0], a[1]) for a, b in pairwise(lines)]
+        assert max(g for g, _ in gaps) <= SILENCE_LIMIT_S, max(gaps)
     own, other = results["own"], results["foreign"]
     assert sorted(c["seq"] for c in other["cameras"]) == [
         c["seq"] + SEQ_OFFSET for c in own["cameras"]]
