@@ -205,6 +205,14 @@ def _add_segment(group: np.ndarray, pts: np.ndarray, strength: np.ndarray, sigma
                         direction, centre, length))
 
 
+def _median(a: np.ndarray) -> float:
+    """``np.median`` of a short 1-D array, bit for bit, without its per-call overhead
+    (``_grow`` takes ~10 000 of them per photo: 0.3-0.5 s of a 6000x4000 photo's ~1.5 s)."""
+    s = np.sort(a)
+    n = len(s)
+    return float(s[n // 2]) if n % 2 else float(0.5 * (s[n // 2 - 1] + s[n // 2]))
+
+
 def _fit(x: np.ndarray, y: np.ndarray, w: np.ndarray, deg: int) -> np.ndarray:
     deg = min(deg, max(0, len(np.unique(np.round(x))) - 1))
     return np.polyfit(x, y, deg, w=np.sqrt(w))
@@ -253,10 +261,10 @@ def _grow(segments: list[_Segment], diag: float, cfg: RidgeConfig) -> list[dict]
                 if gap > max_gap:
                     continue
                 pred = np.polyval(coef, xj)
-                if np.median(np.abs(yj - pred)) > dist_tol + 0.03 * gap:
+                if _median(np.abs(yj - pred)) > dist_tol + 0.03 * gap:
                     continue
                 # direction of the curve where the segment is
-                xm = float(np.median(xj))
+                xm = _median(xj)
                 slope = np.polyval(np.polyder(coef), xm) if len(coef) > 1 else 0.0
                 slope_dir = np.array([1.0, slope]) / np.hypot(1.0, slope)
                 dj = np.array([sj.direction @ u, sj.direction @ v])
