@@ -161,10 +161,19 @@ def wire_clearance(wire_id: int, wire: WireResult, surface: Surface,
             off = sp[idx, :2] - p[:2]
             seen_in = np.hypot(off[:, 0], off[:, 1]) <= CELL_RADIUS_M
             in_cell = seen_in.copy()
+            drop = np.zeros(len(idx))
             if reach > 0:  # the point's reach behind it passes within the cell
-                in_cell |= _segment_distance(off, behind[idx, :2]) <= CELL_RADIUS_M
-            idx, seen_in = idx[in_cell], seen_in[in_cell]
-            cell = sp[idx]
+                along = _reach_into_cell(off, behind[idx, :2])
+                in_cell |= np.isfinite(along)
+                # what hides behind a silhouette's top is taken round, as deep as it
+                # reaches (a crown): lower by r - sqrt(r^2 - x^2) at x behind the top,
+                # where x is where the reach enters the cell (its highest part there)
+                r = np.linalg.norm(behind[idx, :2], axis=1)
+                x = np.where(np.isfinite(along), along, 0.0)
+                drop = np.where(seen_in, 0.0, r - np.sqrt(np.clip(r**2 - x**2, 0, None)))
+            idx, seen_in, drop = idx[in_cell], seen_in[in_cell], drop[in_cell]
+            cell = sp[idx].copy()
+            cell[:, 2] -= drop
             is_under = cell[:, 2] < p[2]
             if np.sum(is_under & seen_in) < MIN_POINTS:
                 continue
@@ -200,12 +209,18 @@ def wire_clearance(wire_id: int, wire: WireResult, surface: Surface,
     return wc
 
 
-def _segment_distance(offsets: np.ndarray, reach: np.ndarray) -> np.ndarray:
-    """Distance from the origin to each segment [offset, offset + reach] (2D)."""
-    rr = np.einsum("ij,ij->i", reach, reach)
-    t = np.clip(-np.einsum("ij,ij->i", offsets, reach) / np.maximum(rr, 1e-12), 0.0, 1.0)
-    q = offsets + t[:, None] * reach
-    return np.hypot(q[:, 0], q[:, 1])
+def _reach_into_cell(offsets: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """How far (m) along each reach [offset, offset + reach] (2D, the cell centred on the
+    origin) it enters the cell of CELL_RADIUS_M; inf where it does not."""
+    r = np.linalg.norm(reach, axis=1)
+    u = reach / np.maximum(r, 1e-12)[:, None]
+    b = np.einsum("ij,ij->i", offsets, u)
+    c = np.einsum("ij,ij->i", offsets, offsets) - CELL_RADIUS_M**2
+    disc = b * b - c
+    root = np.sqrt(np.clip(disc, 0, None))
+    first, last = -b - root, -b + root  # where the line through the reach crosses it
+    hit = (disc >= 0) & (last >= 0) & (first <= r) & (r > 0)
+    return np.where(hit, np.clip(first, 0.0, None), np.inf)
 
 
 COVER_SQUARE_M = 0.5  # the squares the cell's coverage is counted in (2 dense voxels)

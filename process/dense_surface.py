@@ -19,10 +19,17 @@ pair that sees most samples still short of two.
 distinct photos its cell was found in: the clearance says per wire metre how many
 photos saw the surface under it.
 
-Photos are matched at ``MATCH_WIDTH_PX`` wide. The disparity range runs from the
-farthest SfM point under the wires (+30 %) to the nearest of them and of the wires
-themselves (-30 %): a surface under a wire can be nearer to an oblique camera than the
-wire, but not by much more than the corridor's width.
+Photos are matched at ``MATCH_WIDTH_PX`` wide. The disparity search runs from
+infinity to the nearest SfM point under the wires and the wires themselves (-30 %): a
+surface under a wire can be nearer to an oblique camera than the wire, but not by much
+more than the corridor's width; what lies beyond the corridor is searched too (else it
+is pulled into the search, made up nearer) and dropped. A pair whose corridor spans more
+than ``MAX_DISPARITIES`` (farthest corridor point +30 % to the nearest) is matched
+smaller.
+
+**Crowns.** What a silhouette hides behind it (``hidden_depth_m``) goes with each point
+(``behind_enu_m``): the clearance takes it as a possible top (``possibly below``), and
+the half block SGBM loses at a silhouette's top goes into its sigma.
 """
 
 from __future__ import annotations
@@ -60,12 +67,15 @@ MAX_PAIRS = 40  # ~1-2 s each: a minute of stereo at most
 MAX_DISPARITIES = 256
 SGBM_MODE = cv2.STEREO_SGBM_MODE_SGBM
 SGBM_BLOCK_PX = 5  # SGBM's matching block
-# SGBM leaves the left image's first min_d + num_d columns unmatched; padding both
-# images lets it search them, but there a pixel whose match lies outside the right image
-# takes a wrong disparity: random-22 (true cameras, 1 MP) measured 738 -> 1093 of 2053
-# seen metres with it, and made-up surface > 1 m over the truth 1.1 % -> 3.8 %, false
-# flags 1 -> 21. Off until a check keeps only matches whose source is in both images.
-PAD_LEFT = False
+# SGBM leaves the left image's first min_d + num_d columns unmatched; both images are
+# padded on the left so that every column is searched (random-22, true cameras, 1 MP:
+# 57 % of a rectified pair was lost). The search runs to infinity (disparity 0): with the
+# far end at the corridor's farthest depth, what lies beyond (far ground, hills) was
+# pulled into the search, made up nearer, inside the corridor above the ground
+# (random-22 with the padding: made-up surface > 1 m over the truth on 3.8 % of the
+# metres, 21 false flags; searched to infinity: 0.9 %, 2). A best match at either end
+# of the search, EDGE_OF_SEARCH_PX, is none (the cost was still falling there).
+EDGE_OF_SEARCH_PX = 1.0
 # pairs wanted over every corridor sample: two must agree for a point to be kept, and a
 # pair finds ~85 % of what it sees (drone-3wire, open ground, 2 pairs a sample: 85 % of
 # the metres measured)
@@ -225,10 +235,14 @@ def choose_pairs(seqs: list[int], R: dict[int, np.ndarray], c: dict[int, np.ndar
             both = vis[s1] & vis[s2]
             if not both.any():
                 continue
-            depth = float(np.median((samples[both] - c[s1]) @ R[s1][:, 2]))
+            rays = samples[both] - c[s1]
+            depth = float(np.median(rays @ R[s1][:, 2]))
+            # the clearance feels the depth error's vertical share (the rays' slope):
+            # a depth sigma of sigma_Z moves a point sigma_Z |dz| / |ray| up or down
+            vshare = float(np.median(np.abs(rays[:, 2]) / np.linalg.norm(rays, axis=1)))
             base = float(np.linalg.norm(c[s1] - c[s2]))
             ratio = base / max(depth, 1e-6)
-            need = depth * DISPARITY_SIGMA_PX / (f * TARGET_SIGMA_M)
+            need = depth * DISPARITY_SIGMA_PX * vshare / (f * TARGET_SIGMA_M)
             rot = math.degrees(math.acos(np.clip((np.trace(R[s1].T @ R[s2]) - 1) / 2, -1, 1)))
             if need <= ratio <= MAX_BASE_RATIO and rot <= MAX_ROTATION_DEG:
                 cands.append(((s1, s2), both))
@@ -286,12 +300,13 @@ SAME_OBJECT_PX = 1.0
 
 
 def hidden_depth_m(disp: np.ndarray, min_d: float, focal_px: float, base_m: float
-                   ) -> np.ndarray:
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """Per pixel of a rectified disparity map (px; <= min_d: unmatched), how far (m)
     the surface seen there may reach behind itself unseen: the depth step to the
     farthest surface within SILHOUETTE_PX rows above (unmatched: the search's farthest
     depth), at most half the width of the run of like disparities in its row (and the
-    rows just below it: a round top is narrow in its first row)."""
+    rows just below it: a round top is narrow in its first row); and where a silhouette
+    lies within SILHOUETTE_PX rows above (bool)."""
     fb_px_m = focal_px * base_m
     valid = disp > min_d
     d = np.where(valid, disp, float(min_d)).astype(np.float32)
@@ -318,7 +333,7 @@ def hidden_depth_m(disp: np.ndarray, min_d: float, focal_px: float, base_m: floa
     below[:SILHOUETTE_PX] = 0  # the pixel and the rows below it
     length = cv2.dilate(length, below, borderType=cv2.BORDER_REPLICATE)
     half_width_m = 0.5 * length * z / focal_px
-    return np.where(valid, np.minimum(step, half_width_m), 0.0)
+    return np.where(valid, np.minimum(step, half_width_m), 0.0), valid & edge
 
 
 def match_pair(a: int, b: int, images: dict, Rw: dict, cw: dict, K: np.ndarray,
@@ -347,6 +362,8 @@ def match_pair(a: int, b: int, images: dict, Rw: dict, cw: dict, K: np.ndarray,
     farthest = min(np.percentile(depth, 99), z_far) * (1 + DEPTH_MARGIN)
     if farthest <= nearest:
         return f"photos {a}/{b}: no part of the corridor at depths it measures"
+    # the corridor's own span decides the size (the search beyond it costs extra: random-22
+    # 1 MP, 19 pairs: 8.5 s matched over the corridor only, 20-38 s to infinity)
     span_px = float(P1[0, 0]) * base * (1 / nearest - 1 / farthest)
     Kp, sizep = K, size
     if span_px > MAX_DISPARITIES:  # a wide baseline over deep ground: match smaller
@@ -356,32 +373,43 @@ def match_pair(a: int, b: int, images: dict, Rw: dict, cw: dict, K: np.ndarray,
         sizep = (round(size[0] * k), round(size[1] * k))
         a, b, r1, r2, P1, P2, Q, base = _rectify(a, b, Rw, cw, Kp, D, sizep)
     f_rect = float(P1[0, 0])
-    min_d = math.floor(f_rect * base / farthest)
+    min_d = 0  # to infinity (above): what lies beyond the corridor is dropped after
     num_d = max(16, math.ceil((f_rect * base / nearest - min_d) / 16.0) * 16)
     if min_d > sizep[0] - 3:  # nothing of one image in the other
         return f"photos {a}/{b}: the views overlap too little after rectification"
-    maps = {}
+    maps, inside = {}, {}
+    block = np.ones((SGBM_BLOCK_PX, SGBM_BLOCK_PX), np.uint8)
     for s, rr, PP in ((a, r1, P1), (b, r2, P2)):
         img = cv2.resize(images[s], sizep, interpolation=cv2.INTER_AREA)
         m1, m2 = cv2.initUndistortRectifyMap(Kp, D, rr, PP, sizep, cv2.CV_32FC1)
         maps[s] = cv2.cvtColor(cv2.remap(img, m1, m2, cv2.INTER_LINEAR), cv2.COLOR_BGR2GRAY)
+        # the rectified pixels whose block lies inside the photo (not its black border)
+        ones = np.full(img.shape[:2], 255, np.uint8)
+        inside[s] = cv2.erode(cv2.remap(ones, m1, m2, cv2.INTER_NEAREST), block) > 0
     sgbm = cv2.StereoSGBM_create(minDisparity=min_d, numDisparities=num_d,
                                  blockSize=SGBM_BLOCK_PX,
                                  P1=8 * 25, P2=32 * 25, uniquenessRatio=10,
                                  speckleWindowSize=100, speckleRange=2,
                                  disp12MaxDiff=1, mode=SGBM_MODE)
     # SGBM leaves the left image's first min_d + num_d columns unmatched (their match
-    # could lie left of the right image; random-22: 57 % of a rectified pair): with
-    # PAD_LEFT both images are padded by as much on the left, so every column is searched
-    pad = min_d + num_d if PAD_LEFT else 0
+    # could lie left of the right image): both images padded by as much on the left
+    pad = min_d + num_d
     padded = [cv2.copyMakeBorder(maps[s], 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
               for s in (a, b)]
     disp = sgbm.compute(*padded)[:, pad:].astype(np.float32) / 16.0
-    # a match that falls in the right image's padding (or its border's block) is none
-    cols = np.arange(disp.shape[1], dtype=np.float32)[None, :]
-    disp[cols - disp < SGBM_BLOCK_PX] = -1.0
-    valid = disp > min_d
-    hidden = hidden_depth_m(disp, min_d, f_rect, base)[valid]
+    # a match is none where either block is off its photo: the left pixel's, or the
+    # right one's it matched (the padding, or the rectification's black border, whose
+    # edges match one another: random-22, a stripe of made-up points in every pair)
+    rows, cols = np.indices(disp.shape)
+    xr = np.rint(cols - disp).astype(int)
+    ok = inside[a] & (xr >= 0) & (xr < disp.shape[1])
+    ok[ok] &= inside[b][rows[ok], xr[ok]]
+    disp[~ok] = -1.0
+    # a best match at either end of the search is where the cost was still falling: what
+    # lies beyond the search (the far ground, hills) pulled into it, made up nearer
+    valid = (disp > min_d + EDGE_OF_SEARCH_PX) & (disp < min_d + num_d - 1 - EDGE_OF_SEARCH_PX)
+    hidden, silhouette = hidden_depth_m(disp, min_d, f_rect, base)
+    hidden, silhouette = hidden[valid], silhouette[valid]
     xyz = cv2.reprojectImageTo3D(disp, Q)[valid]
     # the depth's sigma from the disparity's: Z^2 sigma_d / (f B); its vertical part
     # is what the clearance feels (the ray's vertical share)
@@ -393,7 +421,12 @@ def match_pair(a: int, b: int, images: dict, Rw: dict, cw: dict, K: np.ndarray,
     sig_z = xyz[:, 2] ** 2 * sigma_d / (f_rect * base)
     sig_v = sig_z * np.abs(ray[:, 2]) / np.maximum(rng, 1e-9) * rng / np.maximum(
         xyz[:, 2], 1e-9)
-    # what may hide behind the point, level with it, away from the camera (horizontal)
+    # under a silhouette SGBM's block straddles the object and what lies behind it: the
+    # top found may be up to half a block under the true one (random-22: crown tops
+    # 0.3-0.6 m low), its vertical sigma at least that
+    sig_v = np.where(silhouette, np.hypot(sig_v, 0.5 * SGBM_BLOCK_PX * xyz[:, 2] / f_rect),
+                     sig_v)
+    # what may hide behind the point, away from the camera (horizontal)
     away = ray * [1.0, 1.0, 0.0]
     away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-9)
     behind = away * hidden[:, None]

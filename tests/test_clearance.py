@@ -289,7 +289,7 @@ def test_what_a_seen_object_hides_behind_it_counts_as_possibly_under_the_wire(re
     behind = np.zeros_like(pts)
     behind[len(ground):, 0] = 2.5  # away from a camera at -x, towards the wire
     z_wire = wire.points_enu[np.argmin(np.abs(wire.points_enu[:, 1])), 2]
-    minimum = z_wire - 2.0  # the crown's top (5.75 m) is under it, the ground is not
+    minimum = z_wire - 2.0  # the crown (5.25 m in the cell) is under it, the ground not
     seen = wire_clearance(0, wire, Surface("dense", pts), minimum)
     reach = wire_clearance(0, wire, Surface("dense", pts, behind_enu_m=behind), minimum)
     mid = np.abs(seen.points_enu[:, 1]) < 1.0
@@ -297,7 +297,9 @@ def test_what_a_seen_object_hides_behind_it_counts_as_possibly_under_the_wire(re
     assert np.allclose(seen.vertical_m[mid], seen.points_enu[mid, 2], atol=0.01)
     assert not seen.hidden[mid].any()
     assert np.allclose(reach.vertical_m[mid], reach.points_enu[mid, 2], atol=0.01)
-    assert np.allclose(reach.possible_m[mid], reach.points_enu[mid, 2] - 5.75, atol=0.01)
+    # the reach enters the 2 m cell 1.5 m behind the top, a round crown 2.5 m deep is
+    # 2.5 - sqrt(2.5^2 - 1.5^2) = 0.5 m lower there
+    assert np.allclose(reach.possible_m[mid], reach.points_enu[mid, 2] - 5.25, atol=0.01)
     assert reach.hidden[mid].all()
     assert reach.violations and not any(v["certain"] for v in reach.violations)
     assert not seen.violations

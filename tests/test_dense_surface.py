@@ -82,15 +82,16 @@ def _errors(forest):
 
 @pytest.mark.slow
 def test_stereo_with_the_true_cameras_against_the_true_surface(forest) -> None:
-    """Measured at 1 MP: 681 of 1796 seen metres, error p50 0.15 m, p95 4.4 m (crown tops
-    missed), 0.7 % of the metres with a surface made up > 1 m over the truth."""
+    """Measured at 1 MP: 1613 of 2053 seen metres (was 738: the padded, to-infinity
+    search), error p50 0.093 m, p95 2.9 m (crown tops missed), 0.9 % of the metres with
+    a surface made up > 1 m over the truth."""
     _, _, _, ds = forest
     assert ds.pairs_used >= 4 and len(ds.points_enu) > 1000
     assert np.all(ds.photos >= 3)  # kept where two pairs agree: three photos at least
     e, s2, _, measured = _errors(forest)
     assert s2.sum() > 1000  # the flight sees most of the corridor (18 wires, 2 spans)
-    # stereo measures more than 30 % of the metres the photos see (38 % measured)
-    assert measured.sum() > 0.3 * s2.sum()
+    # stereo measures more than 60 % of the metres the photos see (79 % measured)
+    assert measured.sum() > 0.6 * s2.sum()
     # half of the metres within 0.3 m: where the top is ground or a crown stereo found
     assert np.percentile(np.abs(e[measured]), 50) < 0.3
     # no obstacle made up: a surface more than 1 m over the truth (what would raise a
@@ -100,7 +101,7 @@ def test_stereo_with_the_true_cameras_against_the_true_surface(forest) -> None:
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="issue 15's 0.3 m p95 over vegetation is not met: "
-                   "stereo loses a crown's top against the ground behind it (p95 4.4 m)")
+                   "stereo loses a crown's top against the ground behind it (p95 2.9 m)")
 def test_clearance_p95_within_0_3_m_where_seen_by_two_photos(forest) -> None:
     e, _, _, measured = _errors(forest)
     assert np.percentile(np.abs(e[measured]), 95) <= 0.3
@@ -119,7 +120,8 @@ def test_hidden_depth_at_a_silhouette_only() -> None:
     yy, xx = np.mgrid[:200, :300]
     disc = (yy - 100) ** 2 + (xx - 150) ** 2 <= 40 ** 2
     disp[disc] = 30.0
-    hidden = hidden_depth_m(disp, 5.0, f_px, base_m)
+    hidden, silhouette = hidden_depth_m(disp, 5.0, f_px, base_m)
+    assert silhouette[61:64, 150].all() and not silhouette[90:110, 140:160].any()
     z_disc = f_px * base_m / 30.0
     half_width_m = 40 * z_disc / f_px  # a row near the top is ~80 px wide a few rows down
     top = hidden[61:64, 150]
