@@ -81,6 +81,14 @@ class FastConfig:
     # residuals cost); "explicit": every point re-triangulated at every evaluation (the
     # paper's eps_P; cost grows with points x cameras)
     points: str = "marginal"
+    # after the camera refinement, the refined cameras brought onto the priors again by
+    # the similarity process/sfm.py fits (centres and gravity, each by its sigma): the
+    # refinement holds the mean rotation where the SfM alignment put it (GAUGE_RAD), and
+    # that alignment saw the SfM's centres, not the refined ones (random-46, hand-held,
+    # RTK: SfM centres 0.79 m rms off the true ones after the best similarity, refined
+    # 0.031 m; the centres' 2.6 m of height then hold the roll about the path)
+    # (not after ground control points: they, not the priors, place the model)
+    realign: bool = True
 
 
 def _robust(r: np.ndarray, scale: float, kind: str) -> np.ndarray:
@@ -159,10 +167,43 @@ def solve_fast(p: Problem, cfg: FastConfig = FastConfig(), eps_s: float | None =
     steps = [first] if loss is first_loss else [first, _solve(p, planes, eps_s, first, loss)]
     if cfg.refine_cameras:
         steps.append(_solve(p, cfg, eps_s, steps[-1], loss))
+        if cfg.realign:
+            moved = realigned(p, steps[-1].state)
+            if moved is not None:  # the planes and catenaries again, on the moved cameras
+                again = _solve(moved, planes, eps_s, steps[-1], loss)
+                steps.append(again)
     last = steps[-1]
     last.evaluations = sum(s.evaluations for s in steps)
     last.seconds = time.monotonic() - start
     return last
+
+
+def realigned(p: Problem, state: State, min_rotation_rad: float = 1e-6) -> Problem | None:
+    """``p`` with its starting cameras the refined ones moved by the similarity that takes
+    them onto the priors (centres weighted by their sigmas, gravity by the attitude
+    sigmas: process.sfm.fit_similarity); None where no 3 cameras have priors or the move
+    is below ``min_rotation_rad`` and a thousandth of the smallest position sigma."""
+    from .sfm import fit_similarity
+
+    with_prior = [i for i in range(p.n_cams) if i < len(p.priors) and p.priors[i] is not None]
+    if len(with_prior) < 3:
+        return None
+    down = np.array([0.0, 0.0, -1.0])
+    sim = fit_similarity(
+        state.c[with_prior], np.array([p.priors[i].position_enu_m for i in with_prior]),
+        np.array([np.mean(p.prior_sigma_m[i]) for i in with_prior]),
+        [state.R[i] @ (p.priors[i].R_enu_camera.T @ down) for i in with_prior],
+        np.array([p.prior_sigma_rad[i] for i in with_prior]))
+    shift = np.linalg.norm(sim.point(state.c) - state.c, axis=1).max()
+    angle = Rotation.from_matrix(sim.R).magnitude()
+    if angle < min_rotation_rad and shift < 1e-3 * min(np.min(s) for s in p.prior_sigma_m
+                                                       if s is not None):
+        return None
+    from .camera_model import Pose
+
+    poses = [Pose(sim.R @ state.R[i], sim.point(state.c[i])) for i in range(p.n_cams)]
+    return replace(p, poses0=poses, phi0=float(state.phi), offsets0=np.asarray(
+        state.offsets, float))
 
 
 def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | None,

@@ -244,7 +244,10 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     if cfg.solver == "paper":
         sol = solve_paper(problem, cfg.paper, progress=progress)
     else:
-        sol = solve_fast(problem, replace(cfg.fast, refine_cameras=refine), eps_s=e_p0)
+        # ground control placed the model better than the priors: no realignment onto them
+        sol = solve_fast(problem, replace(cfg.fast, refine_cameras=refine,
+                                          realign=cfg.fast.realign and not cfg.gcp_file),
+                         eps_s=e_p0)
     e_w1, e_p1 = eps_w(problem, sol.state), eps_p(problem, sol.state)
     progress(f"optimisation done: eps_W {e_w0:.2f} -> {e_w1:.2f}, eps_P {e_p0:.2f} -> "
              f"{e_p1:.2f} px, {sol.evaluations} evaluations, {sol.seconds:.1f} s")

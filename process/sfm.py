@@ -464,19 +464,31 @@ def align(result: SfmResult, priors: dict[int, CaptureRecord], cfg: SfmConfig
     a = np.array([result.poses[s].position_enu_m for s in seqs])
     b = np.array([priors[s].position_enu_m for s in seqs])
     sig = np.array([np.mean(priors[s].position_sigma_or_assumed_m) for s in seqs])
-    w = 1.0 / np.maximum(sig, 1e-3) ** 2
+    g_model, sig_g = [], []
+    for s in seqs:
+        g = priors[s].gravity_or_from_attitude_camera  # a straight pass needs it: the
+        if g is None:  # centres alone leave the roll about the path free (96 deg seen)
+            continue
+        g_model.append(result.poses[s].R_enu_camera @ np.asarray(g, float))
+        sig_g.append(np.radians(priors[s].attitude_sigma_or_assumed_deg))
+    return fit_similarity(a, b, sig, g_model, np.array(sig_g), cfg.gravity_weight)
+
+
+def fit_similarity(a: np.ndarray, b: np.ndarray, sigma_m: np.ndarray,
+                   gravity_model: list[np.ndarray], sigma_gravity_rad: np.ndarray,
+                   gravity_weight: float = 1.0) -> Similarity:
+    """``b ~ s R a + t``: centres ``a`` (model) onto ``b`` (enu priors), each weighted by
+    its sigma, and the priors' down directions (``gravity_model``: each one in the model's
+    frame) onto enu's, each by its attitude sigma."""
+    w = 1.0 / np.maximum(sigma_m, 1e-3) ** 2
     ca, cb = (w @ a) / w.sum(), (w @ b) / w.sum()
     A, B = a - ca, b - cb
     s0 = float(np.sqrt(np.sum(w * np.sum(B * B, axis=1)) / max(np.sum(w * np.sum(A * A, axis=1)),
                                                                 1e-12)))
     H = ((s0 * A) * w[:, None]).T @ B  # sum w a b^T, a in metres
-    for s in seqs:
-        g = priors[s].gravity_or_from_attitude_camera  # a straight pass needs it: the
-        if g is None:  # centres alone leave the roll about the path free (96 deg seen)
-            continue
-        sigma_g = np.radians(max(priors[s].attitude_sigma_or_assumed_deg, 0.01))
-        g_sfm = result.poses[s].R_enu_camera @ np.asarray(g, float)
-        H += cfg.gravity_weight / sigma_g ** 2 * np.outer(g_sfm, [0.0, 0.0, -1.0])
+    for g_model, sigma_g in zip(gravity_model, sigma_gravity_rad):
+        H += gravity_weight / max(sigma_g, np.radians(0.01)) ** 2 * np.outer(
+            g_model, [0.0, 0.0, -1.0])
     U, _, Vt = np.linalg.svd(H)
     d = np.sign(np.linalg.det(Vt.T @ U.T))
     R = Vt.T @ np.diag([1.0, 1.0, d]) @ U.T
