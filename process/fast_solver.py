@@ -88,7 +88,12 @@ class FastConfig:
     # RTK: SfM centres 0.79 m rms off the true ones after the best similarity, refined
     # 0.031 m; the centres' 2.6 m of height then hold the roll about the path)
     # (not after ground control points: they, not the priors, place the model)
-    realign: bool = True
+    # Off by default: on the tuning seeds it helped two (random-46 0.658 -> 0.544 m,
+    # random-38 0.481 -> 0.442) and hurt one (random-24 0.270 -> 0.287), on the fresh seeds
+    # it hurt both measured (1007 0.468 -> 0.474, 1008 0.483 -> 0.486), and it took the
+    # suite's seed-24 check (tests/test_sim_random.py) from rel 0.150 to 0.174 m. On when a
+    # family-wide measurement shows it helps.
+    realign: bool = False
 
 
 def _robust(r: np.ndarray, scale: float, kind: str) -> np.ndarray:
