@@ -41,7 +41,7 @@ from process.reconstruct import STAGES_FILE
 from sim.random_scene import random_draw
 from sim.scene import cap_megapixels, scene_to_dict
 from sim.score import score
-from sim.truth import in_view
+from sim.truth import in_view, visible_runs
 from sim.world_flight import simulate_world_flight
 
 TUNING_SEEDS_BELOW = 1000
@@ -176,19 +176,8 @@ def _projected_wire(model: CameraModel, pose: Pose, points_enu: np.ndarray
     """The true wire in one photo: its in-view runs, densified to <= 1 px steps."""
     inside = in_view(model, pose, points_enu)
     uv, _ = model.project(pose, points_enu)
-    runs, cur = [], []
-    for ok, p in zip(inside, uv):
-        if ok:
-            cur.append(p)
-        elif cur:
-            runs.append(np.array(cur))
-            cur = []
-    if cur:
-        runs.append(np.array(cur))
     out = []
-    for r in runs:
-        if len(r) < 2:
-            continue
+    for r in visible_runs(uv, inside):
         seg = np.linalg.norm(np.diff(r, axis=0), axis=1)
         arc = np.concatenate([[0.0], np.cumsum(seg)])
         at = np.linspace(0.0, arc[-1], max(2, int(np.ceil(arc[-1])) + 1))

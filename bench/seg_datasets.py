@@ -179,17 +179,9 @@ def sim(seeds: tuple[int, ...] = SIM_SEEDS) -> list[Photo]:
 
 def _split(uv: np.ndarray) -> list[np.ndarray]:
     """A projected wire's runs of visible points (NaN rows separate them)."""
-    bad = ~np.isfinite(uv).all(axis=1)
-    runs, cur = [], []
-    for ok, p in zip(~bad, uv):
-        if ok:
-            cur.append(p)
-        elif cur:
-            runs.append(np.array(cur))
-            cur = []
-    if cur:
-        runs.append(np.array(cur))
-    return [r for r in runs if len(r) >= 2]
+    from sim.truth import visible_runs
+
+    return visible_runs(uv, np.isfinite(uv).all(axis=1))
 
 
 def _render_seed(seed: int) -> None:

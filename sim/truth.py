@@ -30,6 +30,21 @@ class PhotoTruth:
     visible_wire_ids: list[int] = field(default_factory=list)
 
 
+def visible_runs(points: np.ndarray, visible: np.ndarray) -> list[np.ndarray]:
+    """The runs of consecutive ``points`` whose ``visible`` is true (a wire leaves the frame
+    and comes back: each stretch in view on its own), each of at least 2 points."""
+    runs, cur = [], []
+    for ok, p in zip(visible, points):
+        if ok:
+            cur.append(p)
+        elif cur:
+            runs.append(np.array(cur))
+            cur = []
+    if cur:
+        runs.append(np.array(cur))
+    return [r for r in runs if len(r) >= 2]
+
+
 def in_view(camera: CameraModel, pose, points_enu_m: np.ndarray) -> np.ndarray:
     """Which points the photo shows: in front, inside the frame, and inside the field of
     view. The last matters: a distortion polynomial folds points far outside the field of

@@ -22,3 +22,15 @@ def test_a_known_offset_is_measured() -> None:
     assert np.allclose(_Polyline(line).distance(pts), 0.07, atol=1e-9)
     beyond = np.array([[-3.0, 0.0, 14.0]])  # past the end: to the end point
     assert np.isclose(_Polyline(line).distance(beyond)[0], 5.0)
+
+
+def test_visible_runs_split_a_wire_where_it_leaves_the_frame() -> None:
+    import numpy as np
+
+    from sim.truth import visible_runs
+
+    pts = np.arange(20, dtype=float).reshape(10, 2)
+    seen = np.array([1, 1, 0, 1, 0, 0, 1, 1, 1, 0], bool)
+    runs = visible_runs(pts, seen)
+    assert [r.tolist() for r in runs] == [[[0, 1], [2, 3]], [[12, 13], [14, 15], [16, 17]]]
+    assert visible_runs(pts, np.zeros(10, bool)) == []
