@@ -24,7 +24,8 @@ T = 1_700_000_000_000_000_000
 
 def write_minimal(path: Path, image_sequence=lambda seq: seq, capture_offset_ns: int = 0,
                   calibrations: tuple[tuple[int, float], ...] = ((T, 70.0),),
-                  captures: bool = True, camera_poses: bool = False) -> bytes:
+                  captures: bool = True, camera_poses: bool = False,
+                  capture_seq=lambda seq: seq) -> bytes:
     """Two photos (seq 7, 8) with their captures; ``image_sequence``: the MCAP sequence
     the writer gives each image (the contract: the photo's seq); ``capture_offset_ns``:
     the captures' stamp_ns that far from their image's timestamp (the contract: 0);
@@ -64,7 +65,7 @@ def write_minimal(path: Path, image_sequence=lambda seq: seq, capture_offset_ns:
             msg.timestamp.FromNanoseconds(stamp)
             w.add_message(img_ch, log_time=stamp, data=msg.SerializeToString(),
                           publish_time=stamp, sequence=image_sequence(seq))
-            cap = {"seq": seq, "stamp_ns": stamp + capture_offset_ns,
+            cap = {"seq": capture_seq(seq), "stamp_ns": stamp + capture_offset_ns,
                    "position_enu_m": [seq, 0, 2], "q_enu_camera_xyzw": [0, 0, 0, 1],
                    "their_own_field": "kept"}
             if captures:
@@ -131,6 +132,17 @@ def test_images_numbered_otherwise_join_their_captures_on_the_timestamp(tmp_path
         assert len(said) == 1 and said_text in said[0], (name, log.warnings)
         assert not any("no capture record" in w or "without a photo" in w
                        for w in log.warnings), (name, log.warnings)
+    # a writer that numbers images and captures all 0: joined exactly, then numbered apart
+    write_minimal(tmp_path / "all0.mcap", lambda seq: 0, capture_seq=lambda seq: 0)
+    all0 = FlightLog.open(tmp_path / "all0.mcap")
+    photos = list(all0.iter_photos())
+    assert sorted(p.seq for p in photos) == [0, 1] == sorted(p.seq for p in all0.photos)
+    assert all(p.capture is not None and p.capture.seq == p.seq for p in photos)
+    assert photos[1].capture.position_enu_m == (8.0, 0.0, 2.0)  # photo 8's own prior
+    assert "1 photo(s) shared a seq with another photo: numbered anew in time order" \
+        in all0.warnings
+    assert not any("without a photo" in w or "no capture record" in w
+                   for w in all0.warnings), all0.warnings
     # a capture 2 ms away is another moment (photos are >= 100 ms apart): not joined
     write_minimal(tmp_path / "far.mcap", capture_offset_ns=2_000_000)
     far = FlightLog.open(tmp_path / "far.mcap")

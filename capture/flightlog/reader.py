@@ -377,8 +377,9 @@ class FlightLog:
         (float seconds on the way). A photo without its exact pair takes a capture that
         no photo took exactly and that lies within :data:`JOIN_TOLERANCE_NS` of it, where
         that pair is the only one for both (its own seq's first), and the capture's seq;
-        one left with a seq another photo has, a free number in time order. Each kind of
-        repair is said once in ``warnings``."""
+        a photo with a seq an earlier photo has (a writer that numbers everything 0), a
+        free number in time order, its capture with it. Each kind of repair is said once
+        in ``warnings``."""
         exact = {(c.seq, c.stamp_ns): c for c in self.captures}
         keys = [(p.seq, p.stamp_ns) for p in self.photos]
         joined = {k: exact[k] for k in keys if k in exact}
@@ -411,6 +412,7 @@ class FlightLog:
             else:
                 by_stamp += 1
             worst_ns = max(worst_ns, abs(pick[0].stamp_ns - key[1]))
+        self._joined_captures = {id(c) for c in joined.values()}
         new = {k: (joined[k].seq if k in joined else k[0]) for k in keys}
         renumbered = 0
         if len(set(new.values())) < len(new):  # one seq per photo: the rest in time order
@@ -419,15 +421,19 @@ class FlightLog:
             free = (n for n in range(len(keys) + len(used) + 1) if n not in used)
             seen: set[int] = set()
             for k in sorted(new, key=lambda k: k[1]):
-                if k not in joined and (new[k] in seen or new[k] in taken):
+                # a photo without a capture may not take a capture's seq; any photo whose
+                # seq an earlier one has (a writer that numbers everything 0) takes a new
+                # one, its capture record renumbered with it
+                if new[k] in seen or (k not in joined and new[k] in taken):
                     new[k], renumbered = next(free), renumbered + 1
+                    if k in joined:
+                        joined[k] = replace(joined[k], seq=new[k])
                 seen.add(new[k])
         self._photo_seq = {k: v for k, v in new.items() if v != k[0]}
         self.photos = [PhotoRef(new[(p.seq, p.stamp_ns)], p.stamp_ns, p.format, p.size_bytes)
                        for p in self.photos]
         # keyed by the photo's own (seq, stamp): what capture_for and iter_photos look up
         self._captures_by_key = {(new[k], k[1]): c for k, c in joined.items()}
-        self._joined_captures = {id(c) for c in joined.values()}
         if by_seq_near:
             self.warnings.append(
                 f"{by_seq_near} photo(s) joined to the capture record of their seq whose "
@@ -439,8 +445,8 @@ class FlightLog:
                 "joined to it on the timestamp alone and numbered by it")
         if renumbered:
             self.warnings.append(
-                f"{renumbered} photo(s) without a capture record shared a seq with another "
-                "photo: numbered anew in time order")
+                f"{renumbered} photo(s) shared a seq with another photo: numbered anew in "
+                "time order")
 
     def _priors_from_camera_pose(self) -> None:
         """A photo without a capture record takes its prior from the ``/camera/pose`` of
