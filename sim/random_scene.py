@@ -118,6 +118,19 @@ FAMILY: dict[str, Uniform | Integers | Choice] = {
     "oblique_turn_m": Uniform(15, 40, "oblique: the pass's lateral change over it (m)"),
     "handheld_lateral_m": Uniform(25, 110, "hand-held: distance from the axis (m)"),
     "photos": Integers(5, 30, "photos per flight (hand-held at most 12)"),
+    "passes": Choice(("1", "2"), (0.65, 0.35), "passes over the stretch (not crossing): the "
+                     "second flown back at another offset and height (hand-held: walked back "
+                     "nearer or farther), each pass with half the photos (>= 3); drawn, with "
+                     "the three below, from a stream of its own: every other draw of a seed "
+                     "is the one-pass family's"),
+    "second_lateral_change_m": Uniform(-25, 25, "drone, second pass: its lateral change (m), "
+                                       "kept 10-60 m off the axis, same side"),
+    "second_height_change_m": Uniform(4, 15, "drone, second pass: its height change (m), up "
+                                      "or down (>= 5 m above ground); both offsets shrink "
+                                      "until the two views' elevations differ by <= half the "
+                                      "half field of view (one tilt, aimed at their mean)"),
+    "handheld_second_change_m": Uniform(10, 40, "hand-held, second walk: this much nearer or "
+                                        "farther (m), kept 1.2 (top + 5) to 110 m off"),
     "overlap_step": Uniform(0.12, 0.3, "photo spacing as a share of the footprint at the line"),
     "megapixels": Uniform(12, 45, "photo size (MP), before --max-megapixels"),
     "aspect": Choice(("3:2", "4:3"), (1, 1), "photo aspect"),
@@ -148,6 +161,9 @@ FAMILY: dict[str, Uniform | Integers | Choice] = {
 class _Draw:
     def __init__(self, seed: int) -> None:
         self.rng = np.random.default_rng([seed, 0x5CE7E])
+        # the flight plan's passes: a stream of their own, added after the family's first
+        # draws, so that every draw from ``rng`` stays what it was for every seed
+        self.plan_rng = np.random.default_rng([seed, 0x2FA55])
         self.kinds: dict[str, object] = {}  # what was drawn, for the description
 
     def __call__(self, name: str):
@@ -195,7 +211,7 @@ def random_draw(seed: int) -> tuple[Scene, dict[str, object]]:
 
 
 def _kinds(d: _Draw) -> str:
-    return ", ".join(f"{k} {v}" for k, v in d.kinds.items())
+    return ", ".join(f"{k} {v}" for k, v in d.kinds.items() if (k, v) != ("passes", 1))
 
 
 def _count(line: LineSpec) -> int:
@@ -387,6 +403,27 @@ def _survey(d: _Draw, line: LineSpec, cam: CameraSpec, low_mid_z: float, top_z: 
         target_z = 0.5 * (low_mid_z + top_z)
         if kind == "oblique":
             lateral_end = lateral + side * d("oblique_turn_m")
+    # a second pass (its own stream; drawn in full whatever the flight, so it stays fixed)
+    p = d.plan_rng
+    passes = int(FAMILY["passes"].draw(p))
+    d_lat, d_height = FAMILY["second_lateral_change_m"].draw(p), \
+        FAMILY["second_height_change_m"].draw(p) * (1.0 if p.random() < 0.5 else -1.0)
+    d_walk = FAMILY["handheld_second_change_m"].draw(p) * (1.0 if p.random() < 0.5 else -1.0)
+    if kind == "crossing":
+        passes = 1
+    if passes == 2:
+        n = max(3, (n + 1) // 2)
+        if kind == "handheld":
+            near = 1.2 * (top_z + 5.0)
+            if not near <= abs(lateral) + d_walk <= 110.0:
+                d_walk = -d_walk
+            d_lat = side * float(np.clip(abs(lateral) + d_walk, near, 110.0)) - lateral
+            d_height = 0.0
+        else:
+            d_lat = side * float(np.clip(abs(lateral) + d_lat, 10.0, 60.0)) - lateral
+            if height + d_height < 5.0:
+                d_height = -d_height
+    d.kinds["passes"] = passes
     footprint = 2 * view_dist * math.tan(hfov / 2)
     if kind == "crossing":
         along0 = along1 = s_start + float(d.rng.uniform(0.1, 0.3)) * span_len
@@ -404,17 +441,31 @@ def _survey(d: _Draw, line: LineSpec, cam: CameraSpec, low_mid_z: float, top_z: 
     # the tilt: the wires' middle at aim_share of the half field of view off the centre;
     # terrain slope between the camera and the line moves them, so it is counted
     mid_along = 0.5 * (along0 + along1) - length / 2
-    ground_cam = _slope_z(terrain, mid_along, lateral if lateral_end is None
-                          else 0.5 * (lateral + lateral_end), length / 2)
     look_along = mid_along + (0.4 * span_len if kind == "crossing" else 0.0)
     ground_line = _slope_z(terrain, look_along, 0.0, length / 2)
-    elevation = math.atan2(target_z + ground_line - (cam_z + ground_cam), view_dist)
+
+    def view_elevation(d_lat_m: float, d_height_m: float) -> float:
+        lat = lateral if lateral_end is None else 0.5 * (lateral + lateral_end)
+        ground_cam = _slope_z(terrain, mid_along, lat + d_lat_m, length / 2)
+        dist = view_dist if kind == "crossing" else abs(lateral + d_lat_m)
+        return math.atan2(target_z + ground_line - (cam_z + d_height_m + ground_cam), dist)
+
+    elevation = view_elevation(0.0, 0.0)
+    extra: tuple[tuple[float, float], ...] = ()
+    if passes == 2:
+        # one tilt for both passes: the offsets shrink until the views' elevations differ
+        # by at most half the half field of view, and the tilt aims at their mean
+        while abs(view_elevation(d_lat, d_height) - elevation) > 0.5 * vhalf:
+            d_lat, d_height = 0.8 * d_lat, 0.8 * d_height
+        elevation = 0.5 * (elevation + view_elevation(d_lat, d_height))
+        extra = ((round(d_lat, 3), round(d_height, 3)),)
     tilt = float(np.clip(math.degrees(elevation - aim_share * vhalf), -45.0, 45.0))
     survey = SurveySpec(kind="handheld" if kind == "handheld" else "pass", height_m=height,
                         lateral_m=round(lateral, 3), along_start_m=round(along0, 3),
                         along_end_m=round(along1, 3), photo_spacing_m=round(spacing, 4),
                         speed_m_s=speed, wobble_deg=wobble, lateral_end_m=None if
-                        lateral_end is None else round(lateral_end, 3), yaw_offset_deg=yaw)
+                        lateral_end is None else round(lateral_end, 3), yaw_offset_deg=yaw,
+                        extra_passes_m=extra)
     return survey, CameraSpec(**{**cam.__dict__, "tilt_deg": round(tilt, 3)})
 
 

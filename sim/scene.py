@@ -121,6 +121,9 @@ class SurveySpec:
     # where the path ends across the line (oblique or crossing flights); None: lateral_m
     lateral_end_m: float | None = None
     yaw_offset_deg: float = 0.0  # the camera's heading turned from "facing the line"
+    # further passes over the same stretch, flown back and forth after the first (a U-turn
+    # between): each one's (lateral change, height change) from the first pass, in m
+    extra_passes_m: tuple[tuple[float, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -254,7 +257,10 @@ def cap_megapixels(scene: Scene, max_megapixels: float | None, *,
 
 
 def scene_to_dict(scene: Scene) -> dict[str, Any]:
-    return dataclasses.asdict(scene)
+    data = dataclasses.asdict(scene)
+    if not data["survey"]["extra_passes_m"]:  # one pass: the dict as before the field (the
+        del data["survey"]["extra_passes_m"]  # benches key their kept flights on it)
+    return data
 
 
 def _build(cls: type, data: Any, where: str) -> Any:
