@@ -7,6 +7,7 @@ register, a curve seen once) becomes a warning in the result.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable, Collection
 from dataclasses import asdict, dataclass, field, replace
@@ -29,7 +30,7 @@ from .run_record import RunRecord, sfm_summary
 from .segment import SegmentConfig, segment
 from .segment_ridge import RidgeConfig
 from .sfm import SfmConfig, SfmError, image_name, run_sfm
-from .threads import limit_blas_threads
+from .threads import Background, limit_blas_threads
 from .wire_fit import WireResult, fit_wire, height_above_ground
 from .wires2d import Wires2D
 
@@ -127,58 +128,73 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
         raise ProcessError(f"{log_path}: one photo only; a wire in 3D needs at least two "
                            f"photos from different places")
 
-    # 1. segmentation, one decoded photo at a time (the JPEGs are kept for SfM)
-    t = time.monotonic()
-    segs: dict[int, Wires2D] = {}
-    rr.segs = segs
-    jpegs: list[tuple[int, bytes]] = []
+    # 1. the photos: each one's size and calibration checked, its prior (its pixels are
+    # decoded by the segmentation, below)
+    kept: list = []  # the photos (their bytes: the JPEGs go to SfM as they are)
     priors: dict[int, Pose] = {}
     records = {}
-    seg_progress = Tracker(progress, "segmentation", n_total, "photos")
     for photo in log.iter_photos():
         if photos is not None and photo.seq not in photos:
             continue
         try:
-            image = photo.decode()
+            size = _stored_size(photo)
         except UndecodableImageError as exc:
             warnings.append(f"photo {photo.seq}: {exc}; skipped")
             continue
-        if (image.shape[1], image.shape[0]) != (camera.width, camera.height):
-            warnings.append(f"photo {photo.seq}: {image.shape[1]}x{image.shape[0]} does not "
+        if size != (camera.width, camera.height):
+            warnings.append(f"photo {photo.seq}: {size[0]}x{size[1]} does not "
                             f"match the calibration ({camera.width}x{camera.height}); skipped")
             continue
         if replace(log.calibration_at(photo.stamp_ns), stamp_ns=0) != replace(cal, stamp_ns=0):
             warnings.append(f"photo {photo.seq}: taken under another camera calibration than "
                             f"most photos (the log's calibration changed in flight); skipped")
             continue
-        wires = segment(image, cfg.segmentation)
-        wires.strength = None
-        segs[photo.seq] = wires
-        jpegs.append((photo.seq, photo.data))
+        kept.append(photo)
         if photo.capture is not None:
             records[photo.seq] = photo.capture
             priors[photo.seq] = prior_pose(photo.capture)
         else:
             warnings.append(f"photo {photo.seq}: no pose prior in the log")
-        if not wires.wires:
-            warnings.append(f"photo {photo.seq}: no wire found")
-        seg_progress.advance(1, note=f"photo {photo.seq}: {len(wires.wires)} wire(s)")
-    seconds["segmentation"] = time.monotonic() - t
+
+    # 2. segmentation in a thread beside SfM, one decoded photo at a time: pycolmap
+    # releases the GIL (checked: a Python thread kept running during extract_features),
+    # and much of SfM (mapping, bundle adjustment) keeps one core busy only
+    segs: dict[int, Wires2D] = {}
+    rr.segs = segs
+    seg_warnings: list[str] = []
+    stop = threading.Event()
+    seg_job = Background(_segment_photos, kept, cfg.segmentation, segs, seg_warnings,
+                         Tracker(progress, "segmentation", n_total, "photos"), stop,
+                         name="segmentation")
+
+    # 3. SfM (the priors stand in where it fails, below)
+    jpegs = [(p.seq, p.data) for p in kept]
+    try:
+        sfm, seconds["sfm"] = _sfm_or_error(jpegs, cal, records, workdir / "sfm", cfg.sfm,
+                                            progress)
+    except BaseException:  # Ctrl-C, a bug: the segmentation stops after its photo
+        stop.set()
+        seg_job.wait()
+        raise
+    undecoded, seconds["segmentation"] = seg_job.result()  # beside SfM: the two overlap
+    warnings += seg_warnings
     if not any(w.wires for w in segs.values()):
         raise ProcessError(f"{log_path}: no wire found in any of the {n_total} photos")
 
-    # 2. SfM, or the priors where it fails
-    t = time.monotonic()
+    # SfM's result, or the priors where it failed
     points_enu = None
     observations: list = []
     eps_sfm = None
     sfm_stats: dict = {}  # pairs matched, seconds of extraction, matching, mapping
     registered: set[int] | None = None  # the photos SfM placed (None: SfM failed)
-    try:
-        sfm = run_sfm(jpegs, cal, records, workdir / "sfm", cfg.sfm, progress=progress)
+    t = time.monotonic()  # what the priors' fallback adds to SfM's seconds
+    for seq in undecoded:  # its header read, its pixels not: no camera of it either
+        priors.pop(seq, None)
+        records.pop(seq, None)
+    if not isinstance(sfm, SfmError):
         warnings += sfm.warnings + sfm.notes
-        poses = dict(sfm.poses)
-        registered = set(sfm.poses)
+        poses = {s: p for s, p in sfm.poses.items() if s not in undecoded}
+        registered = set(poses)
         for seq in sfm.unregistered:  # a prior without an attitude places no camera
             if seq in priors and not records[seq].extra.get("no_attitude"):
                 poses[seq] = priors[seq]
@@ -188,7 +204,8 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
         rr.sfm = sfm_summary(sfm, [p.seq for p in log.photos], warnings)
         progress(f"SfM: {len(sfm.registered)}/{len(jpegs)} photos registered, "
                  f"{len(points_enu)} points, {eps_sfm:.2f} px")
-    except SfmError as exc:
+    else:
+        exc = sfm
         rr.sfm = {"failed": str(exc)}
         # a prior without an attitude (photos with GPS only, imported) places no camera
         oriented = {s: p for s, p in priors.items() if not records[s].extra.get("no_attitude")}
@@ -202,7 +219,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
         warnings.append(f"Structure from Motion failed ({exc}); the cameras are the log's "
                         f"pose priors, and {len(points_enu)} matched points were triangulated "
                         f"from them")
-    seconds["sfm"] = time.monotonic() - t
+    seconds["sfm"] += time.monotonic() - t
     gcp_run = None
     if cfg.gcp_file:  # the GNSS bias corrected: cameras, points and the priors' positions
         from .gcp import bring_onto_gcps
@@ -212,7 +229,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
         poses, points_enu, records = gcp_run.poses, gcp_run.points_enu, gcp_run.records
         warnings += gcp_run.fit.warnings
 
-    # 3. which curve is which wire
+    # 4. which curve is which wire
     progress("association: which curve is which wire, checked in 3D")
     t = time.monotonic()
     curves = [c for c in sample_curves(segs, camera, cfg.association) if c.seq in poses]
@@ -234,7 +251,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     progress(f"association: {len(problem.tracks)} wire(s) from {len(curves)} curves")
     seconds["association"] = time.monotonic() - t
 
-    # 4. the minimisation
+    # 5. the minimisation
     t = time.monotonic()
     state0 = initial_state(problem)
     e_w0, e_p0 = eps_w(problem, state0), eps_p(problem, state0)
@@ -253,7 +270,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
              f"{e_p1:.2f} px, {sol.evaluations} evaluations, {sol.seconds:.1f} s")
     seconds["optimization"] = time.monotonic() - t
 
-    # 5. per wire
+    # 6. per wire
     wires = []
     for ti in range(len(problem.tracks)):
         wr = fit_wire(problem, sol.state, ti, sol.catenaries[ti])
@@ -397,6 +414,61 @@ def load_association_input(path: Path) -> dict:
     return {"segs": segs, "poses": poses, "points_enu": z["points_enu"],
             "doubt_px": float(z["doubt_px"]), "sfm": bool(z["sfm"]),
             "registered": None if reg == [-1] else set(reg)}
+
+
+def _stored_size(photo) -> tuple[int, int]:
+    """The photo's width and height as stored, from its header (Pillow reads no pixels;
+    like :meth:`Photo.decode`, no EXIF orientation applied). A photo Pillow cannot
+    identify is decoded instead, which says in words what is wrong with it."""
+    import io
+    import warnings as py_warnings
+
+    from PIL import Image
+
+    try:
+        with py_warnings.catch_warnings():  # a 100 MP survey camera is no decompression bomb
+            py_warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(io.BytesIO(photo.data)) as im:
+                return im.size
+    except (OSError, ValueError, Image.DecompressionBombError):  # not identified, too large
+        image = photo.decode()
+        return image.shape[1], image.shape[0]
+
+
+def _segment_photos(photos: list, cfg: SegmentConfig, segs: dict[int, Wires2D],
+                    warnings: list[str], tracker: Tracker, stop: threading.Event
+                    ) -> tuple[set[int], float]:
+    """Each photo decoded and segmented into ``segs`` (its warnings into ``warnings``),
+    until ``stop`` is set; the seqs of the photos that did not decode, and the seconds."""
+    t = time.monotonic()
+    undecoded: set[int] = set()
+    for photo in photos:
+        if stop.is_set():
+            break
+        try:
+            image = photo.decode()
+        except UndecodableImageError as exc:
+            warnings.append(f"photo {photo.seq}: {exc}; skipped")
+            undecoded.add(photo.seq)
+            continue
+        wires = segment(image, cfg)
+        wires.strength = None
+        segs[photo.seq] = wires
+        if not wires.wires:
+            warnings.append(f"photo {photo.seq}: no wire found")
+        tracker.advance(1, note=f"photo {photo.seq}: {len(wires.wires)} wire(s)")
+    return undecoded, time.monotonic() - t
+
+
+def _sfm_or_error(jpegs, cal, records, workdir: Path, cfg: SfmConfig, progress
+                  ) -> tuple[object, float]:
+    """run_sfm's result, or its SfmError (the priors stand in); and its seconds."""
+    t = time.monotonic()
+    try:
+        result = run_sfm(jpegs, cal, records, workdir, cfg, progress=progress)
+    except SfmError as exc:
+        result = exc
+    return result, time.monotonic() - t
 
 
 def _prior_doubt_px(records: dict, camera: CameraModel) -> float:
