@@ -177,3 +177,41 @@ def test_handheld_paper_setting_plane_depth(tmp_path: Path) -> None:
         if w.rec_id is not None:
             assert w.depth_err_rel < 0.02, w
             assert w.sag_err_m < 0.10, w
+
+
+def test_photos_checked_from_their_header_and_segmented_beside_sfm() -> None:
+    """Before SfM starts, each photo's size is read from its header (no pixels decoded);
+    the segmentation, in a thread beside SfM, decodes it: a photo whose header reads but
+    whose pixels do not is left out there, with its reason, and a stop request ends the
+    segmentation after the photo it is on (Ctrl-C during SfM)."""
+    import threading
+
+    import cv2
+
+    from capture.errors import UndecodableImageError
+    from capture.flightlog.reader import Photo
+    from process.progress import Tracker
+    from process.reconstruct import _segment_photos, _stored_size
+    from process.segment import SegmentConfig
+
+    img = np.full((30, 40, 3), 90, np.uint8)
+    cv2.line(img, (0, 10), (39, 14), (20, 20, 20), 1)
+    good = cv2.imencode(".jpg", img)[1].tobytes()
+    header_only = good[:good.find(b"\xff\xda")]  # SOF read, no scan: cv2 returns None
+    T0 = 1_780_000_000_000_000_000
+    photos = [Photo(0, T0, "jpeg", good, None), Photo(1, T0 + 1, "jpeg", header_only, None)]
+    assert _stored_size(photos[0]) == _stored_size(photos[1]) == (40, 30)
+    with pytest.raises(UndecodableImageError):
+        _stored_size(Photo(2, T0 + 2, "jpeg", b"not an image", None))
+    segs, said = {}, []
+    undecoded, _ = _segment_photos(photos, SegmentConfig(), segs, said,
+                                   Tracker(lambda t: None, "segmentation", 2, "photos"),
+                                   threading.Event())
+    assert undecoded == {1} and set(segs) == {0}
+    assert any(w.startswith("photo 1:") and w.endswith("skipped") for w in said)
+    stop = threading.Event()
+    stop.set()
+    segs = {}
+    _segment_photos(photos, SegmentConfig(), segs, [], Tracker(lambda t: None, "s", 2, ""),
+                    stop)
+    assert segs == {}
