@@ -227,6 +227,22 @@ def held_back(items: list[dict], groups: np.ndarray, l2: float | None = None
     return out  # type: ignore[return-value]
 
 
+def held_back_boosted(items: list[dict], groups: np.ndarray) -> list[Wires2D]:
+    """``held_back`` with gradient-boosted trees (bench/seg_boost.py) in place of the
+    logistic regression: the non-linear stage the issue asked to try, on the same folds."""
+    from seg_boost import fit_boosted
+
+    from process.seg_confidence import FEATURES
+
+    out: list[Wires2D | None] = [None] * len(items)
+    for g in np.unique(groups):
+        train = [it for it, gi in zip(items, groups) if gi != g]
+        model = fit_boosted(*_rows(train), FEATURES, _weights(train))
+        for i in np.flatnonzero(groups == g):
+            out[i] = _scored(items[i], model)
+    return out  # type: ignore[return-value]
+
+
 def _scored(item: dict, model) -> Wires2D:
     wires = item["wires"]
     new = [dataclasses.replace(wi, confidence=float(p)) for wi, p in
@@ -421,6 +437,9 @@ def main() -> None:
     ap.add_argument("--detector-cv", action="store_true",
                     help="also choose the detector setting (DETECTOR_GRID) per outer fold on its "
                     "training folds (detects every photo once per setting; cached)")
+    ap.add_argument("--boosted", action="store_true",
+                    help="also score a non-linear classifier (gradient-boosted trees, "
+                    "bench/seg_boost.py; not shipped) on the same held-back folds")
     ap.add_argument("--train", action="store_true",
                     help="fit the shipped classifier on all three sets, write "
                     "process/seg_confidence.json")
@@ -439,6 +458,10 @@ def main() -> None:
     preds = held_back(items, groups)
     print_table(f"default, held-back folds ({args.folds}-fold, each data set dealt round the "
                 "folds)", report(photos, preds, REPORT_THRESHOLD))
+    if args.boosted:
+        print_table("gradient-boosted trees (depth 2, 150 rounds, rate 0.1: textbook values, "
+                    "not tuned; the same features, weights and held-back folds; not shipped)",
+                    report(photos, held_back_boosted(items, groups), REPORT_THRESHOLD))
     if args.detector_cv:
         by_setting = {name: items if not ov else candidates(photos, ov)
                       for name, ov in DETECTOR_GRID.items()}

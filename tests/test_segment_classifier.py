@@ -148,3 +148,35 @@ def test_worn_paint_varies_in_width_and_a_cable_does_not() -> None:
     f_cable = _features(cv2.GaussianBlur(cable, (0, 0), 0.8), _horizontal(199.5, 6.0))
     f_worn = _features(cv2.GaussianBlur(worn, (0, 0), 0.8), _horizontal(199.5, 6.0))
     assert f_worn["width_cv"] > 2 * f_cable["width_cv"] + 0.1
+
+
+def test_boosted_trees_learn_an_interaction_the_logistic_cannot() -> None:
+    """bench/seg_boost.py (the non-linear classifier the bench sets beside the shipped one):
+    "thick and smooth-sided = cable, thick and textured = paint" is an interaction; on such a
+    pattern (label = sign(a) == sign(b)) the trees must score well on held-out points, and
+    the shipped logistic regression (linear and square terms) cannot, which is what
+    the comparison is for."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+    from seg_boost import fit_boosted
+
+    rng = np.random.default_rng(3)
+
+    def sample(n: int) -> tuple[list[dict[str, float]], np.ndarray]:
+        ab = rng.uniform(-1, 1, (n, 2))
+        y = (np.sign(ab[:, 0]) == np.sign(ab[:, 1])).astype(float)
+        return [{"a": float(a), "b": float(b), "noise": float(rng.normal())}
+                for a, b in ab], y
+
+    rows, y = sample(600)
+    test_rows, test_y = sample(400)
+    feats = ("a", "b", "noise")
+    trees = fit_boosted(rows, y, feats)
+    acc_trees = np.mean((trees.probability(test_rows) >= 0.5) == test_y)
+    linear = fit(rows, y, 1.0, features=feats)
+    acc_linear = np.mean((linear.probability(test_rows) >= 0.5) == test_y)
+    assert acc_trees > 0.9, acc_trees
+    assert acc_linear < 0.7, acc_linear
+    assert trees.probability([]).shape == (0,)
