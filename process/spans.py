@@ -36,6 +36,11 @@ TOPIC = "wirescan-progress"  # the workers' progress lines, forwarded to the cli
 # give the line near a cut as many photos in both jobs as in one (the chain needs a
 # wire in 3)
 OVERLAP_PHOTOS = 4
+# two span jobs' supports closer than this (horizontally) are one support seen by both:
+# a support is placed where wire ends meet (the jobs' wires near a cut differ by
+# 0.07-0.14 m, tests/test_spans.py), a lattice tower's base is up to ~10 m wide, and
+# two supports of one line stand a span apart (the shortest the scene family draws: 60 m)
+SAME_SUPPORT_M = 10.0
 
 
 class SpanError(WirescanError):
@@ -251,6 +256,7 @@ def merge(results: list[dict], cuts: Cuts, photos_total: int, overlap: int) -> d
             "cameras": [cameras[s] for s in sorted(cameras)],
             "metrics": metrics, "warnings": warnings,
             "georeferencing": first.get("georeferencing"),
+            "line": merge_supports([g["data"].get("line") for g in good]),
             "clearance": first.get("clearance"),
             "split": {"method": "the photos cut into contiguous groups along the flight "
                                 "path (its along-track coordinate), each job with "
@@ -258,6 +264,26 @@ def merge(results: list[dict], cuts: Cuts, photos_total: int, overlap: int) -> d
                       "path_length_m": round(cuts.track.length_m, 2),
                       "cuts_along_m": [round(b[0], 2) for b in cuts.bounds[1:]]},
             "spans": spans}
+
+
+def merge_supports(lines: list[dict | None]) -> dict:
+    """The span jobs' supports (towers, poles) as one list, a support that two jobs found
+    near their cut kept once (the one with more evidence points). The spans between
+    supports and the shield wires stay per job (their wire numbers are the job's own)."""
+    merged: list[dict] = []
+    for line in lines:
+        for sup in (line or {}).get("supports", []):
+            xy = np.asarray(sup["position_enu_m"][:2], float)
+            twin = next((i for i, m in enumerate(merged) if np.hypot(
+                *(np.asarray(m["position_enu_m"][:2]) - xy)) < SAME_SUPPORT_M), None)
+            if twin is None:
+                merged.append(sup)
+            elif sup.get("points", 0) > merged[twin].get("points", 0):
+                merged[twin] = sup
+    return {"spans": [], "shield_wires": [], "supports": merged,
+            "notes": ["merged from the span jobs: the supports once each (within "
+                      f"{SAME_SUPPORT_M:g} m); spans and shield wires in each job's own "
+                      "result (spans[].report)"]}
 
 
 def _num(v: float) -> float | None:

@@ -210,3 +210,25 @@ def test_two_span_jobs_merge_into_one_reconstruction(one_and_two_jobs) -> None:
 def test_span_jobs_give_the_same_wires_as_one_job(one_and_two_jobs) -> None:
     both = one_and_two_jobs[-1]
     assert both and all(x["median_m"] <= 0.02 for x in both), both
+
+
+def test_merged_supports_once_each() -> None:
+    """Two span jobs that both found the tower at their cut: the merged result lists it
+    once (the better-seen copy), with each job's other supports, so the merged report
+    says the spans were checked against supports (it said none were found)."""
+    from process.report import _supports_words
+    from process.spans import merge_supports
+
+    def sup(x: float, points: int) -> dict:
+        return {"position_enu_m": [x, 0.5, 0.0], "top_m": 11.0, "wire_ends": [],
+                "evidence": "wire ends", "points": points}
+
+    a = {"spans": [[0, 1]], "shield_wires": [], "supports": [sup(0.0, 40), sup(120.0, 10)],
+         "notes": []}
+    b = {"spans": [[0]], "shield_wires": [], "supports": [sup(121.5, 30), sup(240.0, 20)],
+         "notes": []}
+    line = merge_supports([a, None, b])
+    assert [(s["position_enu_m"][0], s["points"]) for s in line["supports"]] == [
+        (0.0, 40), (121.5, 30), (240.0, 20)]
+    assert "3 support(s)" in _supports_words(line)
+    assert "No support" in _supports_words(merge_supports([None]))
