@@ -3,6 +3,7 @@ bushes and buildings under the line.
 
     python bench/clearance.py --random 3 --max-megapixels 4
     python bench/clearance.py --scene drone-3wire --threshold 9.5
+    python bench/clearance.py --random 22 --max-megapixels 1 --true-cameras
 
 Per scene: simulates the flight, runs ``process`` (the reconstruction), measures
 clearance to the SfM points as ``process`` does, and the same clearance on the
@@ -13,6 +14,12 @@ horizontally). Prints the error metre by metre where the SfM saw the surface
 (p50, p95, worst), the share of wire metres with a clearance, and for the
 threshold (default: the scene's ``min_clearance_m`` + 2 m) how many true
 violation metres were flagged and how many flags lie more than 1 m above it.
+
+``--true-cameras``: the reconstruction replaced by the truth (true cameras, the true
+wires over the stretch the photos see, 3000 samples of the true surface as the SfM
+points), as tests/test_dense_surface.py's fixture: the dense surface's own error, apart
+from what SfM and the wire fit add. The dense stage's wall and CPU seconds are printed
+(``dense_seconds``, ``dense_cpu_seconds``).
 """
 
 from __future__ import annotations
@@ -36,13 +43,54 @@ from sim.world import build_world
 from sim.world_flight import simulate_world_flight
 
 
-def bench(scene, out: Path, threshold: float | None) -> dict:
+def true_reconstruction(scene, out: Path):
+    """(rec, truth): the flight simulated, its reconstruction the truth (the module
+    docstring's ``--true-cameras``)."""
+    from types import SimpleNamespace
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from truth_wires import wire_result
+
+    from capture.rotations import quat_to_matrix
+    from process.camera_model import CameraModel
+    from sim.truth_surface import true_surface
+
+    log, truth_path = simulate_world_flight(scene, out, progress=lambda s: None)
+    truth = json.loads(truth_path.read_text())
+    world = build_world(scene)
+    seen_ids = {i for p in truth["photos"] for i in p["visible_wire_ids"]}
+    wires = [wire_result(tw, (0.02, 0.98)) for tw in world.wires if tw.id in seen_ids]
+    pts = np.vstack([w.points_enu for w in wires])
+    surface = true_surface(world, pts[:, :2].min(axis=0) - 8, pts[:, :2].max(axis=0) + 8)
+    rng = np.random.default_rng(scene.seed)
+    sfm = surface[rng.choice(len(surface), min(3000, len(surface)), replace=False)]
+    photos = sorted(truth["photos"], key=lambda p: p["seq"])
+    cam = truth["camera"]
+    camera = CameraModel(cam["width"], cam["height"],
+                         np.asarray(cam["K"], float).reshape(3, 3), np.asarray(cam["D"], float))
+    seqs = [p["seq"] for p in photos]
+    state = SimpleNamespace(
+        R=np.array([quat_to_matrix(p["q_enu_camera_xyzw"]) for p in photos]),
+        c=np.array([p["position_enu_m"] for p in photos], float))
+    rec = SimpleNamespace(solution=SimpleNamespace(state=state), camera=camera,
+                          problem=SimpleNamespace(seqs=seqs,
+                                                  cam_index={s: i for i, s in enumerate(seqs)}),
+                          wires=wires, sfm_points=sfm, log_path=str(log))
+    return rec, truth
+
+
+def bench(scene, out: Path, threshold: float | None, true_cameras: bool = False,
+          dense_only: bool = False) -> list[dict]:
     import pickle
 
     t0 = time.monotonic()
-    cached = out / "reconstruction.pickle"  # the same scene again: only the clearance
-    if cached.is_file():
+    cached = out / ("truth.pickle" if true_cameras else "reconstruction.pickle")
+    if cached.is_file():  # the same scene again: only the clearance
         rec, truth = pickle.loads(cached.read_bytes())
+    elif true_cameras:
+        out.mkdir(parents=True, exist_ok=True)
+        rec, truth = true_reconstruction(scene, out)
+        cached.write_bytes(pickle.dumps((rec, truth)))
     else:
         log, truth_path = simulate_world_flight(scene, out, progress=lambda s: None)
         try:
@@ -51,7 +99,8 @@ def bench(scene, out: Path, threshold: float | None) -> dict:
             return [{"scene": scene.name, "error": str(exc)}]
         truth = json.loads(truth_path.read_text())
         cached.write_bytes(pickle.dumps((rec, truth)))
-    rows = [measure(rec, scene, truth, threshold, dense) for dense in (False, True)]
+    rows = [measure(rec, scene, truth, threshold, dense)
+            for dense in ((True,) if true_cameras or dense_only else (False, True))]
     for row in rows:
         row["seconds"] = round(time.monotonic() - t0, 1)
     return rows
@@ -74,12 +123,14 @@ def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = Fals
     if dense:
         from process.dense_surface import dense_surface
 
-        t_dense = time.monotonic()
+        t_dense, cpu_dense = time.monotonic(), time.process_time()
         ds = dense_surface(rec)
+        cpu_dense = time.process_time() - cpu_dense
         sfm = Surface("dense stereo", ds.points_enu, photos=ds.photos, sigma_m=ds.sigma_m,
                       behind_enu_m=ds.behind_enu_m)
         dense_note = {"pairs_used": ds.pairs_used, "pairs_skipped": ds.pairs_skipped[:3],
-                      "dense_seconds": round(time.monotonic() - t_dense, 1)}
+                      "dense_seconds": round(time.monotonic() - t_dense, 1),
+                      "dense_cpu_seconds": round(cpu_dense, 1)}
     else:
         dense_note = {}
         sfm = Surface("SfM points", rec.sfm_points, photos=np.full(len(rec.sfm_points), 2))
@@ -158,6 +209,10 @@ def main() -> int:
     ap.add_argument("--max-megapixels", type=float, default=4.0)
     ap.add_argument("--threshold", type=float, default=None)
     ap.add_argument("--out", type=Path, default=Path("/tmp/wirescan-bench-clearance"))
+    ap.add_argument("--true-cameras", action="store_true",
+                    help="the truth as the reconstruction: the dense surface's own error")
+    ap.add_argument("--dense-only", action="store_true",
+                    help="measure the dense surface only (not the SfM points too)")
     args = ap.parse_args()
     if args.random is not None:
         from sim.random_scene import random_scene
@@ -167,7 +222,9 @@ def main() -> int:
         scenes = [load_scene(s) for s in args.scene]
     for sc in scenes:
         sc = cap_megapixels(sc, args.max_megapixels)
-        for row in bench(sc, args.out / sc.name, args.threshold):
+        sub = sc.name + ("-true-cameras" if args.true_cameras else "")
+        for row in bench(sc, args.out / sub, args.threshold, args.true_cameras,
+                         args.dense_only):
             print(json.dumps(row), flush=True)
     return 0
 

@@ -19,13 +19,14 @@ pair that sees most samples still short of two.
 distinct photos its cell was found in: the clearance says per wire metre how many
 photos saw the surface under it.
 
-Photos are matched at ``MATCH_WIDTH_PX`` wide. The disparity search runs from
-infinity to the nearest SfM point under the wires and the wires themselves (-30 %): a
-surface under a wire can be nearer to an oblique camera than the wire, but not by much
-more than the corridor's width; what lies beyond the corridor is searched too (else it
-is pulled into the search, made up nearer) and dropped. A pair whose corridor spans more
-than ``MAX_DISPARITIES`` (farthest corridor point +30 % to the nearest) is matched
-smaller.
+Photos are matched at ``MATCH_WIDTH_PX`` wide, and only where the corridor under the
+wires lies in the rectified pair: its every metre (CORRIDOR_M to either side, from the
+ground to the wire) projected, matched in bands of rows over the columns it covers
+(``_bands``). Each band's disparity search runs from infinity to the band's nearest
+corridor corner (-``NEAR_MARGIN``): what lies beyond the corridor is searched too
+(else it is pulled into the search, made up nearer) and dropped. A pair whose corridor
+spans more than ``MAX_DISPARITIES`` (farthest corridor point +30 % to the nearest) is
+matched smaller.
 
 **Crowns.** What a silhouette hides behind it (``hidden_depth_m``) goes with each point
 (``behind_enu_m``): the clearance takes it as a possible top (``possibly below``), and
@@ -45,7 +46,11 @@ from capture.flightlog import FlightLog
 MATCH_WIDTH_PX = 1200  # SGBM cost grows with pixels x disparities: ~1-2 s a pair at this size
 CORRIDOR_M = 6.0  # kept within this distance (horizontal) of a wire: the 2 m cell + swing
 VOXEL_M = 0.25  # one point per voxel: the clearance's 2 m cell holds ~200 of them
-DEPTH_MARGIN = 0.3  # the disparity search spans the depths +- 30 %
+DEPTH_MARGIN = 0.3  # the corridor's depths +- 30 %: whether a pair is matched smaller
+# a band's search reaches this much nearer than its nearest corridor corner (the wire's
+# height at the corridor's near side): the wires' and cameras' error (under 1 m at
+# 25-40 m: 4 %) and SGBM's sub-pixel steps; what lies nearer is outside the corridor
+NEAR_MARGIN = 0.1
 # stereo points this close to a wire are the wire (SGBM's 5 px block at 30 m and 1000 px
 # focal length smears it by ~0.15 m; its position sigma and the matching's: 1 m in all)
 WIRE_TUBE_M = 1.0
@@ -105,7 +110,13 @@ def _voxel_index(points: np.ndarray, size: float) -> np.ndarray:
     if not len(points):
         return np.zeros(0, int)
     keys = np.floor(points / size).astype(np.int64)
-    _, first = np.unique(keys, axis=0, return_index=True)
+    keys -= keys.min(axis=0)
+    span = keys.max(axis=0) + 1
+    if float(np.prod(span.astype(float))) < 2.0**62:  # one integer a voxel: a 1D sort
+        _, first = np.unique((keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2],
+                             return_index=True)
+    else:
+        _, first = np.unique(keys, axis=0, return_index=True)
     return np.sort(first)
 
 
@@ -116,8 +127,10 @@ def _corridor(points: np.ndarray, wires: list[np.ndarray]) -> np.ndarray:
     if not len(points) or not wires:
         return np.zeros(len(points), bool)
     w = np.vstack([np.asarray(x, float) for x in wires])
-    d, j = cKDTree(w[:, :2]).query(points[:, :2])
-    return (d < CORRIDOR_M) & (points[:, 2] < w[j, 2])
+    d, j = cKDTree(w[:, :2]).query(points[:, :2], distance_upper_bound=CORRIDOR_M)
+    near = d < CORRIDOR_M
+    near[near] &= points[near, 2] < w[j[near], 2]
+    return near
 
 
 def _not_wires_or_supports(points: np.ndarray, wires: list[np.ndarray]) -> np.ndarray:
@@ -131,10 +144,16 @@ def _not_wires_or_supports(points: np.ndarray, wires: list[np.ndarray]) -> np.nd
     if not len(points):
         return keep
     w = np.vstack([np.asarray(x, float) for x in wires])
-    keep &= cKDTree(w).query(points)[0] > WIRE_TUBE_M
+    keep &= ~np.isfinite(cKDTree(w).query(points, distance_upper_bound=WIRE_TUBE_M)[0])
     ends = np.vstack([np.asarray(x, float)[[0, -1], :2] for x in wires])
-    keep &= cKDTree(ends).query(points[:, :2])[0] > SUPPORT_M
+    keep &= ~np.isfinite(cKDTree(ends).query(points[:, :2], distance_upper_bound=SUPPORT_M)[0])
     return keep
+
+
+def _cell_keys(points: np.ndarray, size: float) -> np.ndarray:
+    """One integer a cell of ``size`` (points within +-2^20 cells of the origin)."""
+    k = np.floor(points / size).astype(np.int64) + (1 << 20)
+    return (k[:, 0] << 42) | (k[:, 1] << 21) | k[:, 2]
 
 
 def _seen_by_two_pairs(per_pair: list[np.ndarray], pair_seqs: list[tuple[int, int]],
@@ -148,19 +167,19 @@ def _seen_by_two_pairs(per_pair: list[np.ndarray], pair_seqs: list[tuple[int, in
     k = per_pair_attrs[0].shape[1] if per_pair_attrs else 1
     if len(per_pair) < 2:
         return np.zeros((0, 3)), np.zeros(0, int), np.zeros((0, k))
-    cells: dict[tuple, set[int]] = {}
-    found: dict[tuple, int] = {}
-    for pts, seqs in zip(per_pair, pair_seqs):
-        for key in {tuple(c) for c in np.floor(pts / CHECK_VOXEL_M).astype(np.int64)}:
-            cells.setdefault(key, set()).update(seqs)
-            found[key] = found.get(key, 0) + 1
+    # (cell, photo) for every pair's cells: the pairs finding a cell, its photos
+    per_cells = [np.unique(_cell_keys(pts, CHECK_VOXEL_M)) for pts in per_pair]
+    cells, found = np.unique(np.concatenate(per_cells), return_counts=True)
+    cell_photo = np.unique(np.concatenate(
+        [np.column_stack([c, np.full(len(c), q)]) for c, seqs in zip(per_cells, pair_seqs)
+         for q in seqs]), axis=0)
+    photos_of = np.bincount(np.searchsorted(cells, cell_photo[:, 0]), minlength=len(cells))
     allp = np.vstack(per_pair)
     first = _voxel_index(allp, VOXEL_M)
     pts, attrs = allp[first], np.vstack(per_pair_attrs)[first]
-    keys = [tuple(c) for c in np.floor(pts / CHECK_VOXEL_M).astype(np.int64)]
-    keep = np.array([found[key] >= 2 for key in keys], bool)
-    photos = np.array([len(cells[key]) for key in keys], int)
-    return pts[keep], photos[keep], attrs[keep]
+    at = np.searchsorted(cells, _cell_keys(pts, CHECK_VOXEL_M))
+    keep = found[at] >= 2
+    return pts[keep], photos_of[at][keep], attrs[keep]
 
 
 def _surface_only(points: np.ndarray) -> np.ndarray:
@@ -174,41 +193,68 @@ def _surface_only(points: np.ndarray) -> np.ndarray:
     return n > MIN_NEIGHBOURS
 
 
-def corridor_samples(wires: list[np.ndarray], ground: np.ndarray) -> np.ndarray:
-    """One sample a wire metre, on the ground under it (the 10th percentile of the SfM
-    points within 15 m; the wire's own point 10 m lower where none are)."""
+@dataclass
+class Corridor:
+    """The volume under the wires, every wire metre: the ground under it, the wire's
+    height, the horizontal across it (CORRIDOR_M to either side), and which wire."""
+
+    ground_enu_m: np.ndarray  # (n, 3)
+    top_z_m: np.ndarray  # (n,) the wire's height there
+    across: np.ndarray  # (n, 2) unit, horizontal, across the wire
+    wire: np.ndarray  # (n,) the wire's index
+
+    def sections(self) -> np.ndarray:
+        """(n, 4, 3): every metre's cross-section, CORRIDOR_M to either side, at the
+        ground and at the wire (the volume the points are kept in)."""
+        g = self.ground_enu_m
+        out = np.empty((len(g), 4, 3))
+        for k, (side, z) in enumerate(((-1, g[:, 2]), (-1, self.top_z_m),
+                                       (1, self.top_z_m), (1, g[:, 2]))):
+            out[:, k, :2] = g[:, :2] + side * CORRIDOR_M * self.across
+            out[:, k, 2] = z
+        return out
+
+    def levels(self, n: int) -> np.ndarray:
+        """(n x metres, 3): the corridor's middle at ``n`` heights from the ground to
+        the wire (what lies under a wire may be anywhere between)."""
+        t = (np.arange(n) + 0.5) / n
+        z = self.ground_enu_m[:, 2][None] + t[:, None] * (self.top_z_m - self.ground_enu_m[:, 2])[None]
+        xy = np.broadcast_to(self.ground_enu_m[:, :2], (n, len(self.top_z_m), 2))
+        return np.concatenate([xy, z[..., None]], axis=2).reshape(-1, 3)
+
+
+def corridor(wires: list[np.ndarray], ground: np.ndarray) -> Corridor:
+    """Every wire metre, the ground under it: the 10th percentile of the SfM points
+    within 15 m (the wire's own point 10 m lower where none are)."""
     from scipy.spatial import cKDTree
 
-    out = []
+    g, top, across, which = [], [], [], []
     tree = cKDTree(ground[:, :2]) if len(ground) else None
-    for w in wires:
+    for k, w in enumerate(wires):
         w = np.asarray(w, float)
         step = max(1, int(np.rint(1.0 / max(np.median(np.linalg.norm(np.diff(w, axis=0),
                                                                      axis=1)), 1e-3))))
-        for p in w[::step]:
+        pts = w[::step]
+        if len(pts) > 1:  # CORRIDOR_M beyond either end too (what _corridor keeps)
+            ends = pts[[0, -1]]
+            out = ends - ends[::-1]
+            out[:, 2] = 0.0
+            out *= CORRIDOR_M / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-9)
+            pts = np.vstack([ends[:1] + out[:1], pts, ends[1:] + out[1:]])
+        d = np.gradient(pts[:, :2], axis=0) if len(pts) > 1 else np.array([[1.0, 0.0]])
+        n = np.column_stack([-d[:, 1], d[:, 0]])
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
+        for p in pts:
             near = tree.query_ball_point(p[:2], 15.0) if tree is not None else []
             z = np.percentile(ground[near, 2], 10) if len(near) >= 5 else p[2] - 10.0
-            out.append([p[0], p[1], z])
-    return np.asarray(out, float).reshape(-1, 3)
-
-
-def corridor_box(wires: list[np.ndarray], samples: np.ndarray) -> np.ndarray:
-    """The corners of the corridor the points are kept in, every wire metre: CORRIDOR_M
-    to either side, at the wire's height and at the ground under it (``samples``)."""
-    from scipy.spatial import cKDTree
-
-    w = np.vstack([np.asarray(x, float) for x in wires])
-    if not len(samples):
-        return np.zeros((0, 3))
-    top = w[cKDTree(w[:, :2]).query(samples[:, :2])[1]]
-    d = np.gradient(top[:, :2], axis=0)
-    n = np.column_stack([-d[:, 1], d[:, 0]])
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
-    out = []
-    for side in (-1.0, 1.0):
-        xy = samples[:, :2] + side * CORRIDOR_M * n
-        out += [np.column_stack([xy, top[:, 2]]), np.column_stack([xy, samples[:, 2]])]
-    return np.vstack(out)
+            g.append([p[0], p[1], min(z, p[2])])
+        top.append(pts[:, 2])
+        across.append(n)
+        which.append(np.full(len(pts), k))
+    if not g:
+        return Corridor(np.zeros((0, 3)), np.zeros(0), np.zeros((0, 2)), np.zeros(0, int))
+    return Corridor(np.asarray(g, float), np.concatenate(top), np.vstack(across),
+                    np.concatenate(which))
 
 
 def _visible(samples: np.ndarray, R: np.ndarray, c: np.ndarray, K: np.ndarray,
@@ -336,17 +382,141 @@ def hidden_depth_m(disp: np.ndarray, min_d: float, focal_px: float, base_m: floa
     return np.where(valid, np.minimum(step, half_width_m), 0.0), valid & edge
 
 
+# The corridor's projection in a rectified pair is what is matched (the rest of the
+# photo is sky, far ground, the line beyond: drone-3wire 1.1 MP, the whole rectified
+# image 45 s wall for 7 pairs at load ~5, 20 CPU s). It is matched in bands of
+# BAND_ROWS rectified rows, each over the columns the corridor covers in it and the
+# disparities its nearest part needs; SGBM's paths start afresh at a band's first row,
+# so each band is matched with BAND_MARGIN_PX rows more on either side (their costs
+# settle within a few blocks' rows). The projection is widened by MASK_MARGIN_PX: the
+# block, and the rows above a silhouette that hidden_depth_m looks at.
+BAND_ROWS = 64
+BAND_MARGIN_PX = 16
+MASK_MARGIN_PX = SGBM_BLOCK_PX + SILHOUETTE_PX
+MIN_DEPTH_M = 0.5  # a corridor corner nearer the camera than this: none of its metre drawn
+
+
+def _to_rectified(points: np.ndarray, R: np.ndarray, c: np.ndarray, r1: np.ndarray,
+                  P1: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u, v, z) of enu ``points`` (..., 3) in the rectified image of the camera (R, c)
+    (camera -> enu) whose rectification is r1, P1."""
+    x = (points - c) @ R @ r1.T
+    z = x[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return P1[0, 0] * x[..., 0] / z + P1[0, 2], P1[1, 1] * x[..., 1] / z + P1[1, 2], z
+
+
+def corridor_in_image(corr: Corridor, R: np.ndarray, c: np.ndarray, r1: np.ndarray,
+                      P1: np.ndarray, size: tuple[int, int]
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """The corridor's projection in a rectified image (uint8 mask, 255 inside: the
+    convex hull of every two consecutive metres' cross-sections of a wire) and, per
+    drawn stretch, (row min, row max, nearest depth)."""
+    w, h = size
+    mask = np.zeros((h, w), np.uint8)
+    sec = corr.sections()
+    if not len(sec):
+        return mask, np.zeros((0, 3))
+    u, v, z = _to_rectified(sec, R, c, r1, P1)
+    same = np.nonzero(corr.wire[1:] == corr.wire[:-1])[0]
+    if not len(same):  # single metres: each cross-section on its own
+        same = np.arange(len(sec)) - 1
+    lo = np.maximum(same, 0)
+    uu = np.concatenate([u[lo], u[same + 1]], axis=1)  # (m, 8)
+    vv = np.concatenate([v[lo], v[same + 1]], axis=1)
+    zz = np.concatenate([z[lo], z[same + 1]], axis=1)
+    big = 4.0 * (w + h)  # far outside the image (a corner nearly level with the camera)
+    ok = (np.all(zz > MIN_DEPTH_M, axis=1) & np.all(np.abs(uu) < big, axis=1)
+          & np.all(np.abs(vv) < big, axis=1) & (uu.max(axis=1) >= 0) & (uu.min(axis=1) < w)
+          & (vv.max(axis=1) >= 0) & (vv.min(axis=1) < h))
+    uu, vv, zz = uu[ok], vv[ok], zz[ok]
+    for pu, pv in zip(np.rint(uu).astype(np.int32), np.rint(vv).astype(np.int32)):
+        cv2.fillConvexPoly(mask, cv2.convexHull(np.column_stack([pu, pv])), 255)
+    return mask, np.column_stack([vv.min(axis=1), vv.max(axis=1), zz.min(axis=1)])
+
+
+def _rectified_window(image_gray: np.ndarray, m1: np.ndarray, m2: np.ndarray,
+                      rows: slice, x0: int, x1: int) -> tuple[np.ndarray, np.ndarray]:
+    """The rectified image's rows ``rows``, columns x0..x1 (x0 may be negative: zeros
+    there), and where its pixels' blocks lie inside the photo (not its black border)."""
+    lo = max(0, x0)
+    a1 = np.ascontiguousarray(m1[rows, lo:x1])
+    a2 = np.ascontiguousarray(m2[rows, lo:x1])
+    img = cv2.remap(image_gray, a1, a2, cv2.INTER_LINEAR)
+    ones = np.full(image_gray.shape[:2], 255, np.uint8)
+    inside = cv2.remap(ones, a1, a2, cv2.INTER_NEAREST)
+    if x0 < 0:
+        img = cv2.copyMakeBorder(img, 0, 0, -x0, 0, cv2.BORDER_CONSTANT, value=0)
+        inside = cv2.copyMakeBorder(inside, 0, 0, -x0, 0, cv2.BORDER_CONSTANT, value=0)
+    block = np.ones((SGBM_BLOCK_PX, SGBM_BLOCK_PX), np.uint8)
+    return img, cv2.erode(inside, block, borderValue=0) > 0
+
+
+def _bands(grown: np.ndarray, stretches: np.ndarray, fb_px_m: float, z_min_m: float
+           ) -> list[tuple[int, int, int, int, int]]:
+    """The bands (row from, row to, column from, column to, disparities) the corridor's
+    projection ``grown`` is matched in: rows in units of BAND_ROWS // 4, joined into
+    bands where one band costs less than two (SGBM's cost: its window's pixels, with
+    BAND_MARGIN_PX rows on either side and the search's columns on the left, times its
+    disparities). A band's disparities reach its nearest corridor stretch's (no nearer
+    than ``z_min_m``) less NEAR_MARGIN, from infinity."""
+    h = grown.shape[0]
+    unit = max(1, BAND_ROWS // 4)
+    units = []
+    for r0 in range(0, h, unit):
+        r1 = min(r0 + unit, h)
+        cols = np.nonzero(grown[r0:r1].any(axis=0))[0]
+        if not len(cols):
+            continue
+        near = ((stretches[:, 1] >= r0 - MASK_MARGIN_PX)
+                & (stretches[:, 0] < r1 + MASK_MARGIN_PX))
+        z = float(stretches[near, 2].min()) if near.any() else float(stretches[:, 2].min())
+        z = max(z, z_min_m) * (1 - NEAR_MARGIN)
+        units.append((r0, r1, int(cols[0]), int(cols[-1]) + 1,
+                      max(16, math.ceil(fb_px_m / z / 16.0) * 16)))
+    if not units:
+        return []
+
+    def cost(i: int, j: int) -> float:  # units i..j-1 as one band (contiguous rows only)
+        r0, r1 = units[i][0], units[j - 1][1]
+        if r1 - r0 != sum(u[1] - u[0] for u in units[i:j]):
+            return math.inf
+        c0 = min(u[2] for u in units[i:j])
+        c1 = max(u[3] for u in units[i:j])
+        nd = max(u[4] for u in units[i:j])
+        rows = min(h, r1 + BAND_MARGIN_PX) - max(0, r0 - BAND_MARGIN_PX)
+        return float(rows * (c1 - c0 + nd) * nd)
+
+    n = len(units)
+    best, cut = [0.0] + [math.inf] * n, [0] * (n + 1)
+    for j in range(1, n + 1):
+        for i in range(j - 1, -1, -1):
+            c = best[i] + cost(i, j)
+            if c < best[j]:
+                best[j], cut[j] = c, i
+            if not math.isfinite(cost(i, j)):
+                break
+    out, j = [], n
+    while j > 0:
+        i = cut[j]
+        out.append((units[i][0], units[j - 1][1], min(u[2] for u in units[i:j]),
+                    max(u[3] for u in units[i:j]), max(u[4] for u in units[i:j])))
+        j = i
+    return out[::-1]
+
+
 def match_pair(a: int, b: int, images: dict, Rw: dict, cw: dict, K: np.ndarray,
-               D: np.ndarray, size: tuple[int, int], box: np.ndarray,
+               D: np.ndarray, size: tuple[int, int], corr: Corridor,
                wires: list[np.ndarray], camera_px: float = 0.0) -> PairPoints | str:
-    """SGBM on the rectified pair (a, b) over the corridor's depths: its points in the
-    corridor, or why the pair was skipped. ``camera_px``: the cameras' part of the
-    disparity's sigma at ``size`` (their poses' error, as the SfM's reprojection error:
-    ``cameras_disparity_px``)."""
+    """SGBM on the rectified pair (a, b) over the corridor under the wires (its bands,
+    above): its points in the corridor, or why the pair was skipped. ``images``: the
+    photos in grey. ``camera_px``: the cameras' part of the disparity's sigma at ``size``
+    (their poses' error, as the SfM's reprojection error: ``cameras_disparity_px``)."""
     rect = _rectify(a, b, Rw, cw, K, D, size)
     if rect is None:  # a vertical pair: the images' columns
         return f"photos {a}/{b}: their baseline runs along the image's height"
     a, b, r1, r2, P1, P2, Q, base = rect
+    box = corr.sections().reshape(-1, 3)
     corners = box[_visible(box, Rw[a], cw[a], K, size)]
     depth = (corners - cw[a]) @ Rw[a][:, 2]
     depth = depth[depth > 0]
@@ -358,12 +528,12 @@ def match_pair(a: int, b: int, images: dict, Rw: dict, cw: dict, K: np.ndarray,
     # sigma_Z / sigma_d) its depth sigma exceeds TARGET_SIGMA_M (other pairs serve)
     f0 = float(K[0, 0])
     z_far = math.sqrt(base * f0 * TARGET_SIGMA_M / DISPARITY_SIGMA_PX)
-    nearest = max(np.percentile(depth, 1), base / MAX_BASE_RATIO) * (1 - DEPTH_MARGIN)
+    z_near = base / MAX_BASE_RATIO
+    nearest = max(np.percentile(depth, 1), z_near) * (1 - DEPTH_MARGIN)
     farthest = min(np.percentile(depth, 99), z_far) * (1 + DEPTH_MARGIN)
     if farthest <= nearest:
         return f"photos {a}/{b}: no part of the corridor at depths it measures"
-    # the corridor's own span decides the size (the search beyond it costs extra: random-22
-    # 1 MP, 19 pairs: 8.5 s matched over the corridor only, 20-38 s to infinity)
+    # the corridor's own span decides the size
     span_px = float(P1[0, 0]) * base * (1 / nearest - 1 / farthest)
     Kp, sizep = K, size
     if span_px > MAX_DISPARITIES:  # a wide baseline over deep ground: match smaller
@@ -373,47 +543,74 @@ def match_pair(a: int, b: int, images: dict, Rw: dict, cw: dict, K: np.ndarray,
         sizep = (round(size[0] * k), round(size[1] * k))
         a, b, r1, r2, P1, P2, Q, base = _rectify(a, b, Rw, cw, Kp, D, sizep)
     f_rect = float(P1[0, 0])
-    min_d = 0  # to infinity (above): what lies beyond the corridor is dropped after
-    num_d = max(16, math.ceil((f_rect * base / nearest - min_d) / 16.0) * 16)
-    if min_d > sizep[0] - 3:  # nothing of one image in the other
-        return f"photos {a}/{b}: the views overlap too little after rectification"
-    maps, inside = {}, {}
-    block = np.ones((SGBM_BLOCK_PX, SGBM_BLOCK_PX), np.uint8)
+    core, stretches = corridor_in_image(corr, Rw[a], cw[a], r1, P1, sizep)
+    if not core.any():
+        return f"photos {a}/{b}: the corridor under the wires is out of view"
+    grown = cv2.dilate(core, np.ones((2 * MASK_MARGIN_PX + 1,) * 2, np.uint8))
+    gray, maps = {}, {}
     for s, rr, PP in ((a, r1, P1), (b, r2, P2)):
-        img = cv2.resize(images[s], sizep, interpolation=cv2.INTER_AREA)
-        m1, m2 = cv2.initUndistortRectifyMap(Kp, D, rr, PP, sizep, cv2.CV_32FC1)
-        maps[s] = cv2.cvtColor(cv2.remap(img, m1, m2, cv2.INTER_LINEAR), cv2.COLOR_BGR2GRAY)
-        # the rectified pixels whose block lies inside the photo (not its black border)
-        ones = np.full(img.shape[:2], 255, np.uint8)
-        inside[s] = cv2.erode(cv2.remap(ones, m1, m2, cv2.INTER_NEAREST), block) > 0
-    sgbm = cv2.StereoSGBM_create(minDisparity=min_d, numDisparities=num_d,
-                                 blockSize=SGBM_BLOCK_PX,
-                                 P1=8 * 25, P2=32 * 25, uniquenessRatio=10,
-                                 speckleWindowSize=100, speckleRange=2,
-                                 disp12MaxDiff=1, mode=SGBM_MODE)
-    # SGBM leaves the left image's first min_d + num_d columns unmatched (their match
-    # could lie left of the right image): both images padded by as much on the left
-    pad = min_d + num_d
-    padded = [cv2.copyMakeBorder(maps[s], 0, 0, pad, 0, cv2.BORDER_CONSTANT, value=0)
-              for s in (a, b)]
-    disp = sgbm.compute(*padded)[:, pad:].astype(np.float32) / 16.0
-    # a match is none where either block is off its photo: the left pixel's, or the
-    # right one's it matched (the padding, or the rectification's black border, whose
-    # edges match one another: random-22, a stripe of made-up points in every pair)
-    rows, cols = np.indices(disp.shape)
-    xr = np.rint(cols - disp).astype(int)
-    ok = inside[a] & (xr >= 0) & (xr < disp.shape[1])
-    ok[ok] &= inside[b][rows[ok], xr[ok]]
-    disp[~ok] = -1.0
-    # a best match at either end of the search is where the cost was still falling: what
-    # lies beyond the search (the far ground, hills) pulled into it, made up nearer
-    valid = (disp > min_d + EDGE_OF_SEARCH_PX) & (disp < min_d + num_d - 1 - EDGE_OF_SEARCH_PX)
-    hidden, silhouette = hidden_depth_m(disp, min_d, f_rect, base)
-    hidden, silhouette = hidden[valid], silhouette[valid]
-    xyz = cv2.reprojectImageTo3D(disp, Q)[valid]
+        img = images[s]
+        if img.shape[1] != sizep[0]:
+            img = cv2.resize(img, sizep, interpolation=cv2.INTER_AREA)
+        gray[s] = img
+        maps[s] = cv2.initUndistortRectifyMap(Kp, D, rr, PP, sizep, cv2.CV_32FC1)
+    h, w = core.shape
+    disp = np.full((h, w), -1.0, np.float32)
+    searched = np.zeros((h, w), np.float32)  # each pixel's search's near end (disparity)
+    for r0, r1_, c0, c1, num_d in _bands(grown, stretches, f_rect * base,
+                                         base / MAX_BASE_RATIO):
+        y0, y1 = max(0, r0 - BAND_MARGIN_PX), min(h, r1_ + BAND_MARGIN_PX)
+        x0 = c0 - num_d
+        left, in_l = _rectified_window(gray[a], *maps[a], slice(y0, y1), x0, c1)
+        right, in_r = _rectified_window(gray[b], *maps[b], slice(y0, y1), x0, c1)
+        sgbm = cv2.StereoSGBM_create(minDisparity=0, numDisparities=num_d,
+                                     blockSize=SGBM_BLOCK_PX,
+                                     P1=8 * 25, P2=32 * 25, uniquenessRatio=10,
+                                     speckleWindowSize=100, speckleRange=2,
+                                     disp12MaxDiff=1, mode=SGBM_MODE)
+        d = sgbm.compute(left, right).astype(np.float32) / 16.0
+        # a match is none where either block is off its photo: the left pixel's, or
+        # the right one's it matched (the rectification's black border, whose edges
+        # match one another: random-22, a stripe of made-up points in every pair)
+        xr = np.rint(np.arange(d.shape[1], dtype=np.float32)[None, :] - d).astype(np.int32)
+        ok = in_l & (xr >= 0) & (xr < d.shape[1])
+        ok &= np.take_along_axis(in_r, np.clip(xr, 0, d.shape[1] - 1), axis=1)
+        d[~ok] = -1.0
+        disp[r0:r1_, c0:c1] = d[r0 - y0:r1_ - y0, num_d:]
+        searched[r0:r1_, c0:c1] = num_d
+    # the points: only the pixels the corridor covers (its projection), in the box the
+    # bands span
+    rows_in = np.nonzero(grown.any(axis=1))[0]
+    R0, R1 = int(rows_in[0]), int(rows_in[-1]) + 1
+    cols_in = np.nonzero(grown.any(axis=0))[0]
+    C0, C1 = int(cols_in[0]), int(cols_in[-1]) + 1
+    dc = disp[R0:R1, C0:C1]
+    hidden, silhouette = hidden_depth_m(dc, 0.0, f_rect, base)
+    # a best match at either end of the search is where the cost was still falling:
+    # what lies beyond the search pulled into it, made up nearer
+    valid = ((dc > EDGE_OF_SEARCH_PX) & (dc < searched[R0:R1, C0:C1] - 1 - EDGE_OF_SEARCH_PX)
+             & (core[R0:R1, C0:C1] > 0))
+    vv, uu = np.nonzero(valid)
+    dd = dc[vv, uu].astype(np.float64)
+    # Q (stereoRectify's, zero disparity at infinity): x = (u + Q03) / W, y = (v +
+    # Q13) / W, z = Q23 / W with W = Q32 d + Q33
+    inv_w = 1.0 / (Q[3, 2] * dd + Q[3, 3])
+    xyz = np.empty((len(dd), 3))
+    xyz[:, 0] = (uu + (C0 + Q[0, 3])) * inv_w
+    xyz[:, 1] = (vv + (R0 + Q[1, 3])) * inv_w
+    xyz[:, 2] = Q[2, 3] * inv_w
+    to_enu = r1 @ Rw[a].T  # rectified camera -> enu (rows)
+    enu = xyz @ to_enu + cw[a]
+    fin = np.all(np.isfinite(enu), axis=1)
+    # one point a VOXEL_M voxel (the first: the highest row's), in the corridor: the
+    # rest only for these (a voxel holds ~50 pixels at 35 m and 1000 px focal length)
+    first = np.nonzero(fin)[0][_voxel_index(enu[fin], VOXEL_M)]
+    first = first[_corridor(enu[first], wires)]
+    xyz, enu = xyz[first], enu[first]
+    hidden, silhouette = hidden[vv[first], uu[first]], silhouette[vv[first], uu[first]]
     # the depth's sigma from the disparity's: Z^2 sigma_d / (f B); its vertical part
     # is what the clearance feels (the ray's vertical share)
-    ray = xyz @ r1 @ Rw[a].T
+    ray = enu - cw[a]
     rng = np.linalg.norm(xyz, axis=1)
     # the disparity's sigma: SGBM's own and the cameras' (their poses' error moves the
     # epipolar geometry: a pair's relative error in px, at this pair's matching size)
@@ -430,13 +627,7 @@ def match_pair(a: int, b: int, images: dict, Rw: dict, cw: dict, K: np.ndarray,
     away = ray * [1.0, 1.0, 0.0]
     away /= np.maximum(np.linalg.norm(away, axis=1, keepdims=True), 1e-9)
     behind = away * hidden[:, None]
-    enu = ray + cw[a]
-    fin = np.all(np.isfinite(enu), axis=1)
-    enu, sig_v, behind = enu[fin], sig_v[fin], behind[fin]
-    keep = _corridor(enu, wires)
-    idx = _voxel_index(enu[keep], VOXEL_M)
-    return PairPoints((a, b), enu[keep][idx], sig_v[keep][idx], disp,
-                      behind[keep][idx])
+    return PairPoints((a, b), enu, sig_v, disp, behind)
 
 
 def cameras_disparity_px(rec, scale: float) -> float:
@@ -460,16 +651,19 @@ def dense_surface(rec, max_pairs: int = MAX_PAIRS) -> DenseSurface:
     Rw = {s: st.R[prob.cam_index[s]] for s in seqs}  # camera -> enu
     cw = {s: st.c[prob.cam_index[s]] for s in seqs}
     sfm = rec.sfm_points if rec.sfm_points is not None else np.zeros((0, 3))
-    samples = corridor_samples(wires, sfm)
-    pairs = choose_pairs(seqs, Rw, cw, K, size, samples, max_pairs)
+    corr = corridor(wires, sfm)
+    pairs = choose_pairs(seqs, Rw, cw, K, size, corr.ground_enu_m, max_pairs)
     wanted = {s for p in pairs for s in p}
-    images = {p.seq: p.decode() for p in FlightLog.open(rec.log_path).iter_photos()
-              if p.seq in wanted}
-    box = corridor_box(wires, samples)
+    images = {}  # in grey at the matching size (a pair matched smaller resizes it)
+    for p in FlightLog.open(rec.log_path).iter_photos():
+        if p.seq in wanted:
+            img = cv2.cvtColor(p.decode(), cv2.COLOR_BGR2GRAY)
+            images[p.seq] = cv2.resize(img, size, interpolation=cv2.INTER_AREA) if (
+                img.shape[1] != size[0]) else img
     camera_px = cameras_disparity_px(rec, scale)
     out, out_seqs, out_attrs, skipped = [], [], [], []
     for a, b in pairs:
-        got = match_pair(a, b, images, Rw, cw, K, D, size, box, wires, camera_px)
+        got = match_pair(a, b, images, Rw, cw, K, D, size, corr, wires, camera_px)
         if isinstance(got, str):
             skipped.append(got)
             continue
