@@ -11,7 +11,7 @@ over the depth Z of the corridor gives the depth precision the clearance needs
 (``sigma_Z = Z^2 sigma_d / (f B)``, see ``MIN_BASE_RATIO``) and whose views are still
 alike enough for block matching (``MAX_BASE_RATIO``, ``MAX_ROTATION_DEG``). They are
 chosen greedily until every sample of the corridor under the wires (every wire metre,
-on the ground under it) is seen by two pairs, or ``max_pairs`` are matched: first the
+on the ground under it: ``PAIR_LEVELS``) is seen by two pairs, or ``max_pairs`` are matched: first the
 pair that sees most samples still short of two.
 
 **Kept.** A point is kept where a second pair found the surface too (the same
@@ -86,6 +86,14 @@ EDGE_OF_SEARCH_PX = 1.0
 # the metres measured)
 PAIRS_PER_SAMPLE = 2
 IMAGE_MARGIN = 0.05  # a sample near the image border is cut by the rectification
+# the corridor samples pairs are chosen on: every wire metre at this many heights from the
+# ground up towards the wire (1: the ground only). A crown or a roof under the wire may
+# be seen by photos that barely see the ground under it, but 3 levels (0, 1/3, 2/3 of the
+# way up) measured worse with the true cameras at 1 MP: random-12 measured 111 -> 153 of
+# 196 seen metres and flagged 10 -> 14 of 39 true violation metres, but p95 0.96 -> 1.92
+# m, made-up surface > 1 m 0 -> 3.3 % of the metres, false flags > 1 m above 0 -> 7;
+# random-22 unchanged (1609 -> 1611 measured, 53 flagged, 6 -> 7 false)
+PAIR_LEVELS = 1
 
 
 @dataclass
@@ -215,9 +223,10 @@ class Corridor:
         return out
 
     def levels(self, n: int) -> np.ndarray:
-        """(n x metres, 3): the corridor's middle at ``n`` heights from the ground to
-        the wire (what lies under a wire may be anywhere between)."""
-        t = (np.arange(n) + 0.5) / n
+        """(n x metres, 3): the corridor's middle at ``n`` heights from the ground up,
+        below the wire (what lies under a wire may be anywhere between: the ground, a
+        crown, a roof)."""
+        t = np.arange(n) / n
         z = self.ground_enu_m[:, 2][None] + t[:, None] * (self.top_z_m - self.ground_enu_m[:, 2])[None]
         xy = np.broadcast_to(self.ground_enu_m[:, :2], (n, len(self.top_z_m), 2))
         return np.concatenate([xy, z[..., None]], axis=2).reshape(-1, 3)
@@ -652,7 +661,7 @@ def dense_surface(rec, max_pairs: int = MAX_PAIRS) -> DenseSurface:
     cw = {s: st.c[prob.cam_index[s]] for s in seqs}
     sfm = rec.sfm_points if rec.sfm_points is not None else np.zeros((0, 3))
     corr = corridor(wires, sfm)
-    pairs = choose_pairs(seqs, Rw, cw, K, size, corr.ground_enu_m, max_pairs)
+    pairs = choose_pairs(seqs, Rw, cw, K, size, corr.levels(PAIR_LEVELS), max_pairs)
     wanted = {s for p in pairs for s in p}
     images = {}  # in grey at the matching size (a pair matched smaller resizes it)
     for p in FlightLog.open(rec.log_path).iter_photos():

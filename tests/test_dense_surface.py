@@ -130,3 +130,67 @@ def test_hidden_depth_at_a_silhouette_only() -> None:
     assert np.all(top <= min(step, half_width_m) + 1e-3)
     assert np.all(hidden[90:110, 140:160] == 0)  # inside the disc
     assert np.all(hidden[150:, :50] == 0) and np.all(hidden[:30, :] == 0)  # the plane
+
+
+def test_the_corridor_projected_and_banded_covers_every_point_in_it() -> None:
+    """The rectified pixels matched (the corridor's projection, in bands) hold every point
+    of the corridor's volume (6 m to either side of a wire, from the ground to the wire)
+    in view, and leave out the sky above and the far ground beyond it; each band's search
+    reaches the disparity of the nearest corridor point it holds."""
+    import cv2
+
+    from process.dense_surface import (
+        CORRIDOR_M,
+        MASK_MARGIN_PX,
+        MAX_BASE_RATIO,
+        _bands,
+        _rectify,
+        _to_rectified,
+        corridor,
+        corridor_in_image,
+    )
+
+    size = (1000, 700)
+    K = np.array([[800.0, 0, 500], [0, 800.0, 350], [0, 0, 1]])
+    D = np.zeros(5)
+    # a camera 30 m south of an east-west wire at 10 m over flat ground, 20 m up, looking
+    # north and 15 deg down; a second 6 m east of it
+    tilt = np.radians(15.0)
+    R = np.column_stack([[1.0, 0, 0], [0, -np.sin(tilt), -np.cos(tilt)],
+                         [0, np.cos(tilt), -np.sin(tilt)]])  # camera -> enu: x east, y down
+    Rw = {0: R, 1: R}
+    cw = {0: np.array([0.0, -30.0, 20.0]), 1: np.array([6.0, -30.0, 20.0])}
+    x = np.arange(-40.0, 40.01, 0.5)
+    wire = np.column_stack([x, np.zeros_like(x), np.full_like(x, 10.0)])
+    ground = np.column_stack([np.random.default_rng(0).uniform(-50, 50, (500, 2)),
+                              np.zeros(500)])
+    corr = corridor([wire], ground)
+    a, _, r1, _, P1, _, _, base = _rectify(0, 1, Rw, cw, K, D, size)
+    core, stretches = corridor_in_image(corr, Rw[a], cw[a], r1, P1, size)
+    grown = cv2.dilate(core, np.ones((2 * MASK_MARGIN_PX + 1,) * 2, np.uint8))
+    rng = np.random.default_rng(1)
+    inside = np.column_stack([rng.uniform(-38, 38, 3000), rng.uniform(-CORRIDOR_M, CORRIDOR_M,
+                                                                      3000),
+                              rng.uniform(0, 10, 3000)])
+    u, v, z = _to_rectified(inside, Rw[a], cw[a], r1, P1)
+    seen = (z > 0) & (u >= 0) & (u < size[0] - 1) & (v >= 0) & (v < size[1] - 1)
+    assert seen.sum() > 1000
+    assert np.all(core[np.rint(v[seen]).astype(int), np.rint(u[seen]).astype(int)] > 0)
+    # the sky 12 m over the wire is not matched (the far ground seen through the air over
+    # the corridor is: 3D drops it)
+    sky = np.column_stack([x, np.zeros_like(x), np.full_like(x, 22.0)])
+    su, sv, sz = _to_rectified(sky, Rw[a], cw[a], r1, P1)
+    ok = (sz > 0) & (su >= 0) & (su < size[0] - 1) & (sv >= 0) & (sv < size[1] - 1)
+    assert ok.sum() > 20
+    assert not np.any(grown[np.rint(sv[ok]).astype(int), np.rint(su[ok]).astype(int)])
+    bands = _bands(grown, stretches, float(P1[0, 0]) * base, base / MAX_BASE_RATIO)
+    covered = np.zeros_like(grown, bool)
+    for r0, r1_, c0, c1, num_d in bands:
+        covered[r0:r1_, c0:c1] = True
+        rows_z = inside[seen][(np.rint(v[seen]) >= r0) & (np.rint(v[seen]) < r1_)]
+        if len(rows_z):  # the band's search reaches its nearest corridor point's disparity
+            zr = _to_rectified(rows_z, Rw[a], cw[a], r1, P1)[2]
+            assert num_d >= float(P1[0, 0]) * base / zr.min()
+    assert np.all(covered[grown > 0])
+    # the bands match well under the whole rectified image (the corridor: ~half of it)
+    assert covered.mean() < 0.7
