@@ -74,6 +74,8 @@ class Row:
     warnings: int = 0
     # per true wire visible in >= MIN_PHOTOS photos: the stage where it was lost
     lost: dict[int, str] = field(default_factory=dict)
+    # of those lost at a check, the ones whose group held another wire's curves too
+    mixed: set[int] = field(default_factory=set)
 
     @property
     def rel_share(self) -> float | None:
@@ -110,7 +112,11 @@ def format_lost(r: Row) -> str:
     by: dict[str, list[int]] = {}
     for wid, stage in sorted(r.lost.items()):
         by.setdefault(stage, []).append(wid)
-    parts = [f"{k} {len(by[k])} ({','.join(map(str, by[k]))})"
+    def mixed(k: str) -> str:
+        m = [w for w in by[k] if w in r.mixed]
+        return f"; mixed {','.join(map(str, m))}" if m else ""
+
+    parts = [f"{k} {len(by[k])} ({','.join(map(str, by[k]))}{mixed(k)})"
              for k in ("found",) + LOST_ORDER if k in by]
     return f"      lost at: {'; '.join(parts) if parts else '-'}"
 
@@ -295,6 +301,43 @@ def lost_at(truth: dict, stages: dict | None, curves: list[dict] | None, rec: di
     return out
 
 
+CHECK_BEFORE = {"ground": "association", "non_parallel": "ground", "unchecked": "non_parallel"}
+
+
+def mixed_losses(truth: dict, stages: dict | None, curves: list[dict] | None,
+                 lost: dict[int, str]) -> set[int]:
+    """The wires lost at a check (CHECK_BEFORE) whose best group, as the check got it,
+    held a curve that lies on another visible true wire and not on this one (a bundle's
+    sub-conductors count as one wire): there the check dropped a mix of wires, which is an
+    association failure, not a true wire dropped. Clutter curves (on no true wire) do
+    not count as mixing."""
+    if stages is None or curves is None:
+        return set()
+    checked = {w for w, st in lost.items() if st in CHECK_BEFORE}
+    if not checked:
+        return set()
+    det = wire_detections(truth, curves, set(lost))
+    by_id = {w["id"]: w for w in truth["wires"]}
+
+    def bundle(w: int) -> tuple:
+        x = by_id[w]
+        return x["span"], x["index"], x["kind"]
+
+    out = set()
+    for wid in checked:
+        before = stages.get(CHECK_BEFORE[lost[wid]])
+        if not before:
+            continue
+        gi, _ = _best_group(before, det[wid])
+        own = {(s, i) for o in det if bundle(o) == bundle(wid) for s, ids in det[o].items()
+               for i in ids}
+        other = {(s, i) for o in det if bundle(o) != bundle(wid) for s, ids in det[o].items()
+                 for i in ids}
+        if gi >= 0 and any(tuple(m) in other and tuple(m) not in own for m in before[gi]):
+            out.add(wid)
+    return out
+
+
 def _merged_with_sibling(wid: int, det: dict[int, set[int]],
                         all_det: dict[int, dict[int, set[int]]], truth: dict,
                         matched: set[int]) -> bool:
@@ -346,8 +389,26 @@ def _category(stderr: str, code: int | None) -> str:
     return f"refused (exit {code}): {line}"
 
 
+def process_command(log: Path, result: Path,
+                    ridge_percentiles: tuple[float, float] | None = None) -> list[str]:
+    """``wirescan process`` in a child process; with ``ridge_percentiles`` (low, high) the
+    ridge segmentation's hysteresis percentiles replace its defaults for that run (the
+    CLI has no option for them: the child sets them on the ProcessConfig's default
+    segmentation before it parses its arguments)."""
+    args = ["process", str(log), "-o", str(result)]
+    if ridge_percentiles is None:
+        return [sys.executable, "-m", "capture.cli", *args]
+    low, high = ridge_percentiles
+    code = ("import functools, sys; import process.reconstruct as r; "
+            f"r.RidgeConfig = functools.partial(r.RidgeConfig, low_percentile={low!r}, "
+            f"high_percentile={high!r}); from capture.cli import main; "
+            f"sys.exit(main({args!r}))")
+    return [sys.executable, "-c", code]
+
+
 def run_seed(seed: int, max_mp: float | None, timeout_s: float, keep: Path | None,
-             keep_wire_px: bool = False) -> Row:
+             keep_wire_px: bool = False,
+             ridge_percentiles: tuple[float, float] | None = None) -> Row:
     row = Row(seed)
     with tempfile.TemporaryDirectory() as tmp:
         out = (keep / f"seed-{seed}") if keep else Path(tmp)
@@ -383,7 +444,7 @@ def run_seed(seed: int, max_mp: float | None, timeout_s: float, keep: Path | Non
         result = out / "result"
         for stale in (result / "reconstruction.json", result / "work" / STAGES_FILE):
             stale.unlink(missing_ok=True)  # a kept folder: the last run's result is not this one's
-        cmd = [sys.executable, "-m", "capture.cli", "process", str(log), "-o", str(result)]
+        cmd = process_command(log, result, ridge_percentiles)
         try:
             done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s,
                                   check=False)
@@ -397,6 +458,7 @@ def run_seed(seed: int, max_mp: float | None, timeout_s: float, keep: Path | Non
         if code != 0 or not rec_path.exists():
             row.failure = _category(stderr, code)
             row.lost = lost_at(truth, stages, curves, None, set(), visible)
+            row.mixed = mixed_losses(truth, stages, curves, row.lost)
             return row
         rec = json.loads(rec_path.read_text())
         row.seconds.update(rec.get("metrics", {}).get("seconds", {}))
@@ -406,6 +468,7 @@ def run_seed(seed: int, max_mp: float | None, timeout_s: float, keep: Path | Non
         row.found = sum(w.true_id in visible for w in matched)
         row.extra = s.extra_wires
         row.lost = lost_at(truth, stages, curves, rec, {w.true_id for w in matched}, visible)
+        row.mixed = mixed_losses(truth, stages, curves, row.lost)
         if matched:
             d = np.concatenate([w.distances_m for w in matched])
             row.median_m, row.p95_m = float(np.median(d)), float(np.percentile(d, 95))
@@ -456,7 +519,10 @@ def summary(rows: list[Row]) -> str:
         lines.append(f"  where the {n} visible wires ended (stage: count, what it means):")
         for k in ("found",) + LOST_ORDER:
             if k in total:
-                lines.append(f"    {k:13s} {total[k]:3d}  {total[k] / n:6.1%}  {STAGE_HELP[k]}")
+                mixed = sum(w in r.mixed for r in rows for w, st in r.lost.items() if st == k)
+                lines.append(f"    {k:13s} {total[k]:3d}  {total[k] / n:6.1%}  {STAGE_HELP[k]}"
+                             + (f" ({mixed} of them in a group mixed with another wire's "
+                                "curves)" if mixed else ""))
     failures: dict[str, list[int]] = {}
     for r in rows:
         if r.failure:
@@ -486,7 +552,14 @@ def main() -> None:
                     help="keep every seed's files here; a seed's flight kept there from the "
                     "same scene is used again (not rendered), and SfM reuses its features "
                     "and matches")
+    ap.add_argument("--ridge-percentiles", default=None, metavar="LOW,HIGH",
+                    help="the ridge segmentation's hysteresis percentiles for this run "
+                    "(default: RidgeConfig's); e.g. 90,98 to compare settings on the 3D chain")
     args = ap.parse_args()
+    ridge = (tuple(float(v) for v in args.ridge_percentiles.split(","))
+             if args.ridge_percentiles else None)
+    if ridge is not None and len(ridge) != 2:
+        ap.error("--ridge-percentiles: two numbers, LOW,HIGH")
     seeds = parse_seeds(args.seeds)
     tuning = [s for s in seeds if s < TUNING_SEEDS_BELOW]
     size = f"at most {args.max_megapixels:g} MP" if args.max_megapixels else "full size"
@@ -495,7 +568,8 @@ def main() -> None:
     print(f"Fresh-seed bench: seeds {args.seeds}, photos {size}. Tuning may look at seeds "
           f"< {TUNING_SEEDS_BELOW} only; the README table is seeds >= {TUNING_SEEDS_BELOW}"
           + (f" (THIS RUN HAS {len(tuning)} TUNING SEEDS: not for the README)" if tuning
-             else " (this run: none below)"))
+             else " (this run: none below)")
+          + (f"; ridge hysteresis percentiles {ridge[0]:g}/{ridge[1]:g}" if ridge else ""))
     print("vis3: wires in >= 3 photos; med/p95: all matched points' distance to the true wire; "
           "rel: the same after removing the cameras' common rigid error; rel%: rel_m over the "
           "camera-to-wire distance")
@@ -504,7 +578,7 @@ def main() -> None:
     for seed in seeds:
         try:
             row = run_seed(seed, args.max_megapixels, args.timeout, args.keep,
-                           args.keep_wire_px)
+                           args.keep_wire_px, ridge)
         except Exception as exc:  # the bench itself: still one row, go on
             row = Row(seed, failure=f"bench crash: {type(exc).__name__}: {exc}")
             traceback.print_exc(file=sys.stderr)

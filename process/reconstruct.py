@@ -314,7 +314,10 @@ def checked_tracks(curves: list, poses: dict[int, Pose], camera: CameraModel, po
     warnings += assoc.warnings
     stages["association"] = [_members(g) for g in assoc.groups]
     problem = build_problem(camera, poses, assoc, records, points, cfg.planes)
-    _drop_ground_structures(problem, assoc, points_enu, cfg, warnings)
+    # on SfM cameras each track is fitted alone next (_drop_non_parallel), where a track
+    # placed under the ground gets its foreign photos taken out
+    _drop_ground_structures(problem, assoc, points_enu, cfg, warnings,
+                            fit_later=sfm_cameras)
     stages["ground"] = [_members(t.curves) for t in problem.tracks]
     if sfm_cameras:  # on the priors alone every track is off by their doubt
         _drop_non_parallel(problem, assoc, points_enu, cfg, warnings)
@@ -510,8 +513,16 @@ def _drop_non_parallel(problem: Problem, assoc: Association, points_enu, cfg: Pr
     run parallel, so a track far off the others' median azimuth, or that no catenary fits,
     is a mix of curves of different wires (or another line) and would drag the common
     plane normal: it is left out. So is one that its own fit puts on the ground (road
-    edges on drone-noisy started 10 m up on the association's plane and fitted at 0 m)."""
-    if len(problem.tracks) < 2:
+    edges on drone-noisy started 10 m up on the association's plane and fitted at 0 m).
+
+    A lone track is fitted too (no azimuth to compare with: its own): random-12 (crossing)
+    kept one 4-photo track of clutter curves that no test had looked at, and the final
+    solve ran off to NaN (a crash). A track whose fit lies under the ground is a mix of
+    curves of different things (nothing real lies there) and gets the same rescue as one
+    off the wires' direction (random-13, crossing, a triangle of three circuits: pure
+    tracks left 1 -> 3 with the association's groups replayed, no track of clutter more
+    on random-4/12/13/22)."""
+    if not problem.tracks:
         return
     fits = []
     for t in problem.tracks:
@@ -539,10 +550,12 @@ def _drop_non_parallel(problem: Problem, assoc: Association, points_enu, cfg: Pr
     keep = []
     for ti, (t, (phi, res_px, h)) in enumerate(zip(problem.tracks, fits)):
         off = abs(np.degrees(np.angle(np.exp(1j * (phi - med)))))
-        if (h is None or h >= cfg.min_wire_height_m) and not (
-                off <= cfg.max_azimuth_spread_deg and res_px <= cfg.max_wire_residual_px):
+        under = h is not None and h < 0  # a mix: no real thing lies under the ground
+        if (h is None or h >= cfg.min_wire_height_m or under) and (under or not (
+                off <= cfg.max_azimuth_spread_deg and res_px <= cfg.max_wire_residual_px)):
             rescued = _rescue(problem, t, med, points_enu, cfg)
-            if rescued is not None:
+            if rescued is not None and (rescued[1][2] is None
+                                        or rescued[1][2] >= cfg.min_wire_height_m):
                 left = t.photos - rescued[0].photos
                 t.curves = rescued[0].curves
                 phi, res_px, h = rescued[1]
@@ -623,10 +636,14 @@ def _stray_curves(track: Track, sol: Solution, cfg: ProcessConfig) -> set[int]:
     return bad if len(med) > 2 and len(left) >= 2 else set()
 
 
-def _drop_ground_structures(problem: Problem, assoc: Association, points_enu, cfg, warnings
-                            ) -> None:
+def _drop_ground_structures(problem: Problem, assoc: Association, points_enu, cfg, warnings,
+                            fit_later: bool = False) -> None:
     """Fence rails, kerbs and road edges look like wires from above: drop the tracks that
-    run less than ``min_wire_height_m`` over the ground the SfM points show."""
+    run less than ``min_wire_height_m`` over the ground the SfM points show. With
+    ``fit_later`` (each track is fitted alone next) a track placed *under* the ground on
+    the association's plane is kept for that fit: it is a mix of curves of different
+    wires (random-12/13, crossing flights: every wire lost here was in such a group), and
+    the fit alone can take the foreign photos out (``_rescue``)."""
     if points_enu is None or not len(points_enu):
         return
     state = initial_state(problem)
@@ -638,7 +655,7 @@ def _drop_ground_structures(problem: Problem, assoc: Association, points_enu, cf
                             f"its plane; not taken as a wire")
             continue
         h = height_above_ground(wr.points_enu, points_enu)
-        if h is not None and h < cfg.min_wire_height_m:
+        if h is not None and h < cfg.min_wire_height_m and not (fit_later and h < 0):
             warnings.append(_low_curve(track, h))
             continue
         keep.append(track)
