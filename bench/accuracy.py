@@ -26,6 +26,7 @@ One row per seed; ``--json`` writes the rows for a later comparison.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import sys
 import time
@@ -44,7 +45,7 @@ from process.problem import Problem
 from process.reconstruct import ProcessConfig, ProcessError, reconstruct
 from process.wire_fit import fit_wire
 from sim.random_scene import random_draw
-from sim.scene import cap_megapixels
+from sim.scene import cap_megapixels, scene_to_dict
 from sim.score import _Polyline
 from sim.truth import in_view
 from sim.world_flight import simulate_world_flight
@@ -214,11 +215,19 @@ def run_seed(seed: int, root: Path, max_mp: float, cfg: ProcessConfig) -> dict:
     scene, kinds = random_draw(seed)
     scene = cap_megapixels(scene, max_mp, keep_wire_px=True)
     sim = root / f"seed-{seed}" / "sim"
-    if not (sim / "truth.json").exists():
+    # a kept flight is used again only when it was drawn from the same scene (as
+    # bench/generalise.py: a seed's scene changes when the family does)
+    key = hashlib.sha1(json.dumps(scene_to_dict(scene), sort_keys=True, default=str)
+                       .encode()).hexdigest()
+    key_file = sim / "scene.key"
+    if not ((sim / "truth.json").exists() and key_file.exists()
+            and key_file.read_text() == key):
         simulate_world_flight(scene, sim, progress=lambda s: None)
+        key_file.write_text(key)
     truth = json.loads((sim / "truth.json").read_text())
     true = _truth_poses(truth)
-    row: dict = {"seed": seed, "flight": kinds["flight"], "priors": kinds["priors"],
+    row: dict = {"seed": seed, "flight": kinds["flight"] + ("x2" if kinds.get("passes") == 2
+                                                            else ""), "priors": kinds["priors"],
                  "photos": len(truth["photos"]), "wires": len(truth["wires"])}
     t = time.monotonic()
     try:

@@ -146,7 +146,7 @@ class Trajectory:
         velocity to the next one's start at its own), the passes, the last ramp."""
         v = self.spec.speed_m_s
         for k in range(1, len(self._legs)):
-            a0, b0, z0, t00 = self._legs[k - 1]
+            a0, b0, z0, _ = self._legs[k - 1]
             a1, b1, z1, t1 = self._legs[k]
             if t < t1:  # in the U-turn before pass k
                 turn = self._turn_s[k - 1]

@@ -109,8 +109,8 @@ def test_a_second_pass_flies_back_at_its_offset_and_height() -> None:
     s = two.survey
     first = np.array([t2.camera_pose(t).position_enu_m for t in t2.photo_times_s[:n]])
     second = np.array([t2.camera_pose(t).position_enu_m for t in t2.photo_times_s[n:]])
-    lateral = lambda p: float(-(p[:2] - world.line_origin_enu) @ world.line_left)  # noqa: E731
-    along = lambda p: float((p[:2] - world.line_origin_enu) @ world.line_dir)  # noqa: E731
+    lateral = lambda p: float(-(p[:2] - world.line_origin_enu) @ world.line_left)
+    along = lambda p: float((p[:2] - world.line_origin_enu) @ world.line_dir)
     assert all(abs(lateral(p) - s.lateral_m) < 0.2 for p in first)
     assert all(abs(lateral(p) - s.lateral_m - 12.0) < 0.2 for p in second)
     assert np.allclose([along(p) for p in second], [along(p) for p in first[::-1]], atol=0.2)
