@@ -82,6 +82,12 @@ DETECTOR_GRID: dict[str, dict] = {
     "hyst 90/98": {"low_percentile": 90.0, "high_percentile": 98.0},  # shipped before
     "hyst 80/96": {"low_percentile": 80.0, "high_percentile": 96.0},
     "length 0.10": {"min_length_frac": 0.10},  # short dead-end spans
+    # a curve with an end at the frame's border: 0.15 of its line's run across the frame,
+    # not of the diagonal (segment_ridge border_chord_length). Dev run (5-fold held back,
+    # shipped classifier penalty chosen inside): TTPLA 50/66, 16 off -> 52/66, 18 off
+    # (cables on some candidate 59 -> 63); sim 278 -> 281/335, 9 off; PLDM ODS 0.955 ->
+    # 0.952, mendeley 0.878 -> 0.875; objective 0.864 -> 0.868 (< 0.005 ahead: not shipped)
+    "border chord": {"border_chord_length": True},
 }
 # Round 1 of this grid (shipped then 90/98; the same folds and objective), entries since
 # dropped because every outer fold's training folds scored them below the shipped setting
@@ -424,6 +430,27 @@ def speed() -> dict[str, dict[str, tuple[float, float]]]:
     return out
 
 
+def ridge_overrides(pairs: list[str]) -> dict:
+    """``KEY=VALUE`` strings as RidgeConfig overrides, each value parsed as its field's type."""
+    fields = {f.name: f for f in dataclasses.fields(RidgeConfig)}
+    out: dict = {}
+    for pair in pairs:
+        key, _, text = pair.partition("=")
+        if key not in fields or not text:
+            raise SystemExit(f"--ridge {pair}: expected KEY=VALUE with KEY one of "
+                             f"{', '.join(fields)}")
+        default = getattr(RidgeConfig(), key)
+        if isinstance(default, bool):
+            if text.lower() not in ("true", "false", "1", "0"):
+                raise SystemExit(f"--ridge {pair}: {key} is true or false")
+            out[key] = text.lower() in ("true", "1")
+        elif isinstance(default, tuple):
+            out[key] = tuple(float(v) for v in text.split(","))
+        else:
+            out[key] = type(default)(text)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--folds", type=int, default=5)
@@ -440,12 +467,21 @@ def main() -> None:
     ap.add_argument("--boosted", action="store_true",
                     help="also score a non-linear classifier (gradient-boosted trees, "
                     "bench/seg_boost.py; not shipped) on the same held-back folds")
+    ap.add_argument("--ridge", action="append", default=[], metavar="KEY=VALUE",
+                    help="score this detector setting (a RidgeConfig field, e.g. "
+                    "border_chord_length=True) in place of the shipped one; repeatable")
     ap.add_argument("--train", action="store_true",
                     help="fit the shipped classifier on all three sets, write "
                     "process/seg_confidence.json")
     args = ap.parse_args()
     photos = load(REAL + (() if args.no_sim_folds else ("sim",)))
-    items = candidates(photos)
+    overrides = ridge_overrides(args.ridge)
+    if overrides and args.train:
+        raise SystemExit("--ridge and --train: the shipped model is fitted on the shipped "
+                         "detector's curves only")
+    items = candidates(photos, overrides or None)
+    if overrides:
+        print(f"detector setting: {overrides} (not the shipped RidgeConfig)")
     print(PROVENANCE)
     print(ROUND1)
     heuristic = [dataclasses.replace(it["wires"], wires=[

@@ -45,6 +45,13 @@ class RidgeConfig:
     # a candidate spans at least this much of the diagonal: 0.15 found 42 of TTPLA's 53
     # development-fold cables against 34 at 0.25 (the classifier rejects what it adds)
     min_length_frac: float = 0.15
+    # False: every candidate spans min_length_frac of the diagonal. True: a curve with an
+    # end at the frame's border (within the widest ridge kernel's reach, 3 x its sigma,
+    # where the response is cut by the frame) was cut by the frame, and spans
+    # min_length_frac of its straight line's run across the frame instead (a vertical stub
+    # from the top edge of a 16:9 photo: 0.15 x 0.49 of the diagonal). Measured, not
+    # shipped: see bench/segmentation.py --ridge border_chord_length=True
+    border_chord_length: bool = False
     min_coverage: float = 0.35  # detected length over extent
     max_residual_px: float = 1.5
     max_wires: int = 40
@@ -341,7 +348,7 @@ def _to_wire(curve: dict, diag: float, thr: float, cfg: RidgeConfig, shape: tupl
     y = (curve["pts"] - origin) @ v
     strength = np.abs(curve["strength"])
     extent = float(x.max() - x.min())
-    if extent < cfg.min_length_frac * diag:
+    if extent < cfg.min_length_frac * _reach_px(x, origin, u, diag, cfg, shape):
         return None
     coef = _fit(x, y, strength, 2 if extent > 0.25 * diag else 1)
     resid = y - np.polyval(coef, x)
@@ -376,6 +383,25 @@ def _to_wire(curve: dict, diag: float, thr: float, cfg: RidgeConfig, shape: tupl
                  (1 - np.exp(-contrast / 2)) * np.exp(-rms / 2))
     width = float(max(1.0, 2 * np.sqrt(3) * np.median(curve["sigma"]) * 0.6))
     return Wire2D(0, pts, normals_of(pts), conf, width, int(curve["polarity"]), extra)
+
+
+def _reach_px(x: np.ndarray, origin: np.ndarray, u: np.ndarray, diag: float,
+              cfg: RidgeConfig, shape: tuple[int, int]) -> float:
+    """The length a candidate's minimum is a fraction of: the diagonal, or (with
+    ``border_chord_length``) for a curve with an end at the frame's border, its straight
+    line's run across the frame (``seg_features._chord_in_image``)."""
+    if not cfg.border_chord_length:
+        return diag
+    from .seg_features import _chord_in_image
+
+    h, w = shape
+    near = 3.0 * max(cfg.sigmas_px)
+    ends = origin + np.outer([x.min(), x.max()], u)
+    edge = np.minimum(np.minimum(ends[:, 0], w - 1 - ends[:, 0]),
+                      np.minimum(ends[:, 1], h - 1 - ends[:, 1]))
+    if edge.min() > near:
+        return diag
+    return min(diag, _chord_in_image(ends.mean(0), u, w, h))
 
 
 def _two_sided(gray: np.ndarray, wire: Wire2D) -> float:

@@ -183,3 +183,33 @@ def test_segment_bad_input_one_line(tmp_path: Path, content, words) -> None:
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and words in lines[0] and "Traceback" not in result.stderr
+
+
+def test_a_stub_cut_by_the_frame_is_judged_against_its_run_across_it() -> None:
+    """A cable from the top edge to an insulator, 0.10 of the diagonal long: with
+    ``border_chord_length`` it is a candidate (0.15 of its vertical run across a 16:9
+    frame is 0.074 of the diagonal), without it not (0.15 of the diagonal); the same stub
+    away from every border is no candidate either way."""
+    from process.segment_ridge import RidgeConfig, segment_ridge
+
+    h, w = 900, 1600
+    diag = float(np.hypot(h, w))
+    stub = int(0.10 * diag)
+    rng = np.random.default_rng(3)
+    base = (150 + 20 * np.linspace(0, 1, w)[None, :] + rng.normal(0, 2, (h, w)))
+    img = base.copy()
+    img[0:stub, 798:801] -= 60  # at the top edge
+    img[400:400 + stub, 398:401] -= 60  # inside the frame
+    gray = np.clip(img, 0, 255).astype(np.uint8)
+
+    def columns(cfg: RidgeConfig) -> list[float]:
+        found = segment_ridge(gray, cfg).wires
+        return [float(np.median(wi.points_px[:, 0])) for wi in found
+                if np.ptp(wi.points_px[:, 1]) > 0.8 * stub]
+
+    loose = RidgeConfig(min_confidence=0.0, classify=False, border_chord_length=True)
+    strict = RidgeConfig(min_confidence=0.0, classify=False)
+    found = columns(loose)
+    assert any(abs(x - 799) < 3 for x in found), found
+    assert not any(abs(x - 399) < 3 for x in found), found
+    assert not columns(strict)
