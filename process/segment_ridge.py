@@ -52,6 +52,14 @@ class RidgeConfig:
     # from the top edge of a 16:9 photo: 0.15 x 0.49 of the diagonal). Measured, not
     # shipped: see bench/segmentation.py --ridge border_chord_length=True
     border_chord_length: bool = False
+    # with border_chord_length: a curve shorter than min_length_frac of the diagonal is
+    # kept only if its other end runs into something wider than it and at least its own
+    # contrast off the background (an insulator, a pole: where a cable from the frame's
+    # edge ends), not into background (a painted bay line ends on asphalt). Not shipped:
+    # dev run (5-fold held back) TTPLA 50/66, 17 off (border_chord_length alone 52/66, 18
+    # off; shipped 50/66, 16 off); of the 4 cables border_chord_length brings onto a
+    # candidate it keeps 1 (TTPLA stubs stop short of their insulator at 1600 px)
+    border_stub_at_obstacle: bool = False
     min_coverage: float = 0.35  # detected length over extent
     max_residual_px: float = 1.5
     max_wires: int = 40
@@ -363,7 +371,8 @@ def _to_wire(curve: dict, diag: float, thr: float, cfg: RidgeConfig, shape: tupl
     coverage = len(bins) / max(1.0, extent)
     if coverage < cfg.min_coverage or rms > cfg.max_residual_px:
         return None
-    extra = {"coverage": float(min(coverage, 1.0)), "rms_px": rms}
+    extra = {"coverage": float(min(coverage, 1.0)), "rms_px": rms,
+             "border_cut": bool(extent < cfg.min_length_frac * diag)}
     # ordered polyline: detected points averaged per 1 px bin, gaps filled by the fit
     xb = np.round(x).astype(int)
     lo, hi = xb.min(), xb.max()
@@ -402,6 +411,48 @@ def _reach_px(x: np.ndarray, origin: np.ndarray, u: np.ndarray, diag: float,
     if edge.min() > near:
         return diag
     return min(diag, _chord_in_image(ends.mean(0), u, w, h))
+
+
+def _ends_at_obstacle(gray: np.ndarray, wire: Wire2D, near_px: float) -> bool:
+    """A curve with one end at the frame's border: does its other end run into an object
+    wider than the curve that differs from the background at least as much as the curve
+    does? Across the patch just beyond that end (5 offsets over the curve's two sides, the
+    ``_two_sided`` reach) the median difference from the background beside the curve's
+    last 4 widths, at its largest over the 2 reaches ahead, against the curve's own
+    median contrast there. A cable that goes on unseen fills 1-2 of the 5 offsets only."""
+    pts = wire.points_px
+    h, w = gray.shape
+
+    def edge(p: np.ndarray) -> float:
+        return float(min(p[0], w - 1 - p[0], p[1], h - 1 - p[1]))
+
+    e0, e1 = edge(pts[0]), edge(pts[-1])
+    if min(e0, e1) > near_px or max(e0, e1) <= near_px:
+        return False  # not cut by the frame at one end only
+    seq = pts if e0 <= near_px else pts[::-1]  # from the border to the inner end
+    wd = max(1.0, wire.width_px)
+    off = wd / 2 + 2.5
+    k = int(np.clip(4 * wd, 2, len(seq) - 1))
+    t = seq[-1] - seq[-1 - k]
+    t = t / max(float(np.linalg.norm(t)), 1e-9)
+    n = np.array([-t[1], t[0]])
+    g = gray.astype(np.float32)
+
+    def at(q: np.ndarray) -> np.ndarray:
+        q = q.astype(np.float32).reshape(1, -1, 2)
+        return cv2.remap(g, q[..., 0], q[..., 1], cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE).ravel()
+
+    tail = seq[-1 - k:]
+    left, right = at(tail - off * n), at(tail + off * n)
+    background = 0.5 * (left + right)
+    contrast = float(np.median(np.abs(at(tail) - background)))
+    bg = float(np.median(background))
+    steps = np.arange(1.0, 2 * off + 1.0)
+    offsets = np.linspace(-off, off, 5)
+    patch = seq[-1] + steps[:, None, None] * t + offsets[None, :, None] * n
+    diff = np.abs(at(patch.reshape(-1, 2)) - bg).reshape(len(steps), len(offsets))
+    return bool(np.median(diff, axis=1).max() >= max(contrast, 1e-3))
 
 
 def _two_sided(gray: np.ndarray, wire: Wire2D) -> float:
@@ -599,6 +650,10 @@ def _detect(gray: np.ndarray, cfg: RidgeConfig) -> Wires2D:
     wires = [wi for c in curves if (wi := _to_wire(c, diag, high, cfg, (h, w))) is not None]
     for wi in wires:
         wi.confidence *= _two_sided(gray, wi)
+    if cfg.border_stub_at_obstacle:
+        near = 3.0 * max(cfg.sigmas_px)
+        wires = [wi for wi in wires if not wi.extra.get("border_cut")
+                 or _ends_at_obstacle(gray, wi, near)]
     wires = [wi for wi in wires if wi.confidence >= cfg.candidate_min_score]
     wires = _suppress_duplicates(sorted(wires, key=lambda wi: -wi.confidence),
                                  cfg.single_polarity)[: CANDIDATES_PER_WIRE * cfg.max_wires]

@@ -213,3 +213,25 @@ def test_a_stub_cut_by_the_frame_is_judged_against_its_run_across_it() -> None:
     assert any(abs(x - 799) < 3 for x in found), found
     assert not any(abs(x - 399) < 3 for x in found), found
     assert not columns(strict)
+
+
+def test_a_stub_from_the_frame_is_kept_where_it_ends_at_an_insulator() -> None:
+    """With ``border_stub_at_obstacle``, of two stubs from the top edge (0.10 of the
+    diagonal) the one that runs into a block wider than it (an insulator) stays a
+    candidate, the one that ends on the background (a painted line's end) does not."""
+    from process.segment_ridge import RidgeConfig, segment_ridge
+
+    h, w = 900, 1600
+    stub = int(0.10 * np.hypot(h, w))
+    rng = np.random.default_rng(3)
+    img = 150 + 20 * np.linspace(0, 1, w)[None, :] + rng.normal(0, 2, (h, w))
+    img[0:stub, 798:801] -= 60
+    img[stub:stub + 30, 790:810] -= 60  # the insulator: 20 px wide, as dark as the cable
+    img[0:stub, 1198:1201] -= 60  # ends on the background
+    gray = np.clip(img, 0, 255).astype(np.uint8)
+    cfg = RidgeConfig(min_confidence=0.0, classify=False, border_chord_length=True,
+                      border_stub_at_obstacle=True)
+    found = [float(np.median(wi.points_px[:, 0])) for wi in segment_ridge(gray, cfg).wires
+             if np.ptp(wi.points_px[:, 1]) > 0.8 * stub]
+    assert any(abs(x - 799) < 3 for x in found), found
+    assert not any(abs(x - 1199) < 3 for x in found), found
