@@ -178,6 +178,9 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
         raise
     undecoded, seconds["segmentation"] = seg_job.result()  # beside SfM: the two overlap
     warnings += seg_warnings
+    # what SfM did, for the report also of a run that ends here
+    rr.sfm = ({"failed": str(sfm)} if isinstance(sfm, SfmError)
+              else sfm_summary(sfm, [p.seq for p in log.photos], warnings))
     if not any(w.wires for w in segs.values()):
         raise ProcessError(f"{log_path}: no wire found in any of the {n_total} photos")
 
@@ -201,12 +204,10 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
         points_enu, observations = sfm.points_enu, sfm.observations
         eps_sfm = sfm.mean_reprojection_px
         sfm_stats = sfm.stats
-        rr.sfm = sfm_summary(sfm, [p.seq for p in log.photos], warnings)
         progress(f"SfM: {len(sfm.registered)}/{len(jpegs)} photos registered, "
                  f"{len(points_enu)} points, {eps_sfm:.2f} px")
     else:
         exc = sfm
-        rr.sfm = {"failed": str(exc)}
         # a prior without an attitude (photos with GPS only, imported) places no camera
         oriented = {s: p for s, p in priors.items() if not records[s].extra.get("no_attitude")}
         if len(oriented) < 2:
