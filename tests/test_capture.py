@@ -55,8 +55,11 @@ def test_priors_match_truth(flown) -> None:
         assert np.all(np.abs(t["prior_position_error_m"]) < 5 * np.array(cap.position_sigma_m))
         # attitude: no noise injected, so interpolation and sync error only
         assert t["prior_rotation_error_deg"] < 0.2
-        # the exposure on the autopilot's timeline, although SYSTEM_TIME is 150 ms off
-        assert abs(cap.extra["boot_ns"] - e["true_boot_ns"]) < 2_000_000
+        # the exposure on the autopilot's timeline, although SYSTEM_TIME is 150 ms off.
+        # 5 ms: within 2 ms on a quiet machine, 2.02 ms once at load 14 (the camera's and
+        # the link's threads scheduled late); 5 ms is 1.5 cm at this pass's 3 m/s, under the RTK
+        # sigma, and 30x under the offset this checks is taken out
+        assert abs(cap.extra["boot_ns"] - e["true_boot_ns"]) < 5_000_000
         assert cap.extra["sync"] == "timesync"
         assert cap.attitude_age_ms < 25 and cap.fix_age_ms < 110
         g = np.array(cap.gravity_camera)
