@@ -72,6 +72,19 @@ MAX_PAIRS = 40  # ~1-2 s each: a minute of stereo at most
 MAX_DISPARITIES = 256
 SGBM_MODE = cv2.STEREO_SGBM_MODE_SGBM
 SGBM_BLOCK_PX = 5  # SGBM's matching block
+# a conductor's own stereo points, where the reconstruction is off or missed it, are a
+# line parallel to a wire (_on_wire_lines): over the clearance cell's 2 m either side
+# along it, as thick as one voxel (each voxel keeps its first point) plus SGBM's block
+# at the corridor's typical range (5 px at 30 m, 770 px focal length at 1200 px wide:
+# 0.2 m); 12 of the line's 16 voxels found (two pairs agreeing keep ~85 % of what one
+# pair sees: 13.6; 8, half, also took the top of a crown under a wire: random-22, true
+# cameras, 53 -> 52 of 127 violation metres flagged); its shell (out to twice the
+# thickness) empty but for noise: half-way between a line's (0) and a plane's (as many
+# as the line itself)
+LINE_HALF_LENGTH_M = 2.0
+LINE_THICKNESS_M = VOXEL_M + SGBM_BLOCK_PX * 30.0 / 770.0
+LINE_MIN_POINTS = 12
+LINE_SHELL_NOISE = 0.5
 # SGBM leaves the left image's first min_d + num_d columns unmatched; both images are
 # padded on the left so that every column is searched (random-22, true cameras, 1 MP:
 # 57 % of a rectified pair was lost). The search runs to infinity (disparity 0): with the
@@ -141,21 +154,109 @@ def _corridor(points: np.ndarray, wires: list[np.ndarray]) -> np.ndarray:
     return near
 
 
-def _not_wires_or_supports(points: np.ndarray, wires: list[np.ndarray]) -> np.ndarray:
+def _not_wires_or_supports(points: np.ndarray, wires: list, sigma_m: np.ndarray | None = None,
+                           cameras_enu_m: np.ndarray | None = None, focal_px: float = 0.0,
+                           camera_px: float = 0.0, supports_xy_m: np.ndarray | None = None
+                           ) -> np.ndarray:
     """Stereo also matches the wires themselves (smeared by the block) and the supports
     they hang from (drone-3wire: 179 of 26 k points, at the poles and along the wires):
-    points within WIRE_TUBE_M of a wire, or within SUPPORT_M horizontally of a wire's
-    end, are not the surface under it."""
+    these points are not the surface under a wire. Removed:
+
+    - points in a wire's tube: WIRE_TUBE_M, or more where the wire's own uncertainty
+      reaches further (``wire_tube_m``: its catenary's sigma, its residual and the
+      cameras' ``camera_px`` in metres at its distance);
+    - points on a line parallel to a wire (``_on_wire_lines``): a conductor the stereo
+      found where its reconstruction is off, or one not reconstructed at all;
+    - points within SUPPORT_M horizontally of a wire's end, or within
+      supports.COLUMN_RADIUS_M of a support supports.py found (``supports_xy_m``).
+
+    ``wires``: WireResult (their uncertainty known) or (M, 3) point arrays."""
     from scipy.spatial import cKDTree
 
     keep = np.ones(len(points), bool)
-    if not len(points):
+    if not len(points) or not len(wires):
         return keep
-    w = np.vstack([np.asarray(x, float) for x in wires])
-    keep &= ~np.isfinite(cKDTree(w).query(points, distance_upper_bound=WIRE_TUBE_M)[0])
-    ends = np.vstack([np.asarray(x, float)[[0, -1], :2] for x in wires])
+    pts_w = [np.asarray(getattr(x, "points_enu", x), float) for x in wires]
+    w = np.vstack(pts_w)
+    radius = np.concatenate([wire_tube_m(x, p, cameras_enu_m, focal_px, camera_px)
+                             for x, p in zip(wires, pts_w)])
+    # the point's own depth sigma is not added: a crown top close under the wire with a
+    # loose depth would vanish into the tube (random-22, true cameras: 1 of 53 flagged
+    # violation metres lost that way)
+    d, j = cKDTree(w).query(points, distance_upper_bound=float(radius.max()))
+    near = np.isfinite(d)
+    near[near] = d[near] <= radius[j[near]]
+    keep &= ~near
+    keep &= ~_on_wire_lines(points, wires, pts_w)
+    ends = np.vstack([p[[0, -1], :2] for p in pts_w])
     keep &= ~np.isfinite(cKDTree(ends).query(points[:, :2], distance_upper_bound=SUPPORT_M)[0])
+    if supports_xy_m is not None and len(supports_xy_m):
+        from .supports import COLUMN_RADIUS_M
+
+        keep &= ~np.isfinite(cKDTree(np.asarray(supports_xy_m, float)[:, :2]).query(
+            points[:, :2], distance_upper_bound=COLUMN_RADIUS_M)[0])
     return keep
+
+
+def wire_tube_m(wire, points_enu: np.ndarray, cameras_enu_m: np.ndarray | None,
+                focal_px: float, camera_px: float) -> np.ndarray:
+    """Per point of a wire: the radius (m) of its tube, what stereo points within it are
+    the wire itself. WIRE_TUBE_M (the block's smear and the matching's), or wider by 3
+    sigma of the wire's position: its catenary's height sigma (clearance.wire_metres),
+    its reprojection residual and the cameras' reprojection error (``camera_px``, px at
+    ``focal_px``) in metres at its distance from the nearest camera."""
+    n = len(points_enu)
+    if not hasattr(wire, "catenary") or cameras_enu_m is None or focal_px <= 0:
+        return np.full(n, WIRE_TUBE_M)
+    from scipy.spatial import cKDTree
+
+    from .clearance import wire_metres
+
+    s, _, sig = wire_metres(wire)
+    sig_w = np.interp(points_enu @ wire.along, s, np.nan_to_num(sig))
+    dist = cKDTree(np.asarray(cameras_enu_m, float)).query(points_enu)[0]
+    px_m = dist / focal_px  # one pixel in metres at the wire
+    sigma = np.sqrt(sig_w**2 + (wire.residual_px * px_m) ** 2 + (camera_px * px_m) ** 2)
+    return np.maximum(WIRE_TUBE_M, 3.0 * sigma)
+
+
+def _on_wire_lines(points: np.ndarray, wires: list, pts_w: list[np.ndarray]) -> np.ndarray:
+    """Points on a thin line parallel to a wire: each point seen in the frame of its
+    nearest wire (s along it, u across, z up), with LINE_HALF_LENGTH_M of that line
+    either side along s. A conductor's stereo points are such a line: at least
+    LINE_MIN_POINTS within LINE_THICKNESS_M across it, and none but noise in the
+    shell out to 2 x LINE_THICKNESS_M (a surface through the point, the ground, a
+    crown or a roof, fills that shell: a plane's shell holds as many points as its
+    line, a crown's more)."""
+    from scipy.spatial import cKDTree
+
+    out = np.zeros(len(points), bool)
+    if len(points) < LINE_MIN_POINTS:
+        return out
+    along = []
+    for x, p in zip(wires, pts_w):
+        a = getattr(x, "along", None)
+        if a is None:
+            a = p[-1] - p[0]
+        a = np.asarray(a, float) * [1.0, 1.0, 0.0]
+        along.append(a / max(float(np.linalg.norm(a)), 1e-9))
+    w = np.vstack(pts_w)
+    label = np.concatenate([np.full(len(p), i) for i, p in enumerate(pts_w)])
+    nearest = label[cKDTree(w[:, :2]).query(points[:, :2])[1]]
+    for i in np.unique(nearest):
+        sel = np.nonzero(nearest == i)[0]
+        ax = along[i]
+        n = np.array([-ax[1], ax[0], 0.0])
+        q = points[sel]
+        local = np.column_stack([q @ ax, q @ n, q[:, 2]])
+        on = cKDTree(local / [LINE_HALF_LENGTH_M, LINE_THICKNESS_M, LINE_THICKNESS_M]
+                     ).query_ball_point(local / [LINE_HALF_LENGTH_M, LINE_THICKNESS_M,
+                                                 LINE_THICKNESS_M], 1.0, return_length=True)
+        shell_r = 2.0 * LINE_THICKNESS_M
+        near = cKDTree(local / [LINE_HALF_LENGTH_M, shell_r, shell_r]).query_ball_point(
+            local / [LINE_HALF_LENGTH_M, shell_r, shell_r], 1.0, return_length=True)
+        out[sel] = (on >= LINE_MIN_POINTS) & (near - on <= LINE_SHELL_NOISE * on)
+    return out
 
 
 def _cell_keys(points: np.ndarray, size: float) -> np.ndarray:
@@ -680,7 +781,13 @@ def dense_surface(rec, max_pairs: int = MAX_PAIRS) -> DenseSurface:
         out_attrs.append(np.column_stack([got.sigma_m, got.behind_enu_m]))
         out_seqs.append(got.seqs)
     pts, photos, attrs = _seen_by_two_pairs(out, out_seqs, out_attrs)
-    keep = _not_wires_or_supports(pts, wires)
+    from .supports import line_model
+
+    # the supports the wires' ends and the points show (supports.py), their columns out
+    sup = line_model(list(rec.wires), np.vstack([sfm, pts])).supports
+    keep = _not_wires_or_supports(
+        pts, list(rec.wires), attrs[:, 0], np.array([cw[s] for s in seqs]), float(K[0, 0]),
+        camera_px / math.sqrt(2.0), np.array([x.position_enu_m for x in sup]).reshape(-1, 3))
     pts, photos, attrs = pts[keep], photos[keep], attrs[keep]
     keep = _surface_only(pts)
     return DenseSurface(pts[keep], len(out), skipped, photos[keep], out_seqs,

@@ -195,3 +195,34 @@ def test_the_corridor_projected_and_banded_covers_every_point_in_it() -> None:
     assert np.all(covered[grown > 0])
     # the bands match well under the whole rectified image (the corridor: ~half of it)
     assert covered.mean() < 0.7
+
+
+def test_a_parallel_wire_is_removed_and_a_crown_close_under_the_wire_kept() -> None:
+    """The exclusion (_not_wires_or_supports): stereo points on a second, unreconstructed
+    conductor 1.5 m beside the wire (outside its 1 m tube) are a line parallel to it and
+    go; a crown whose top is 1.2 m under the wire (a real violation) stays whole, as
+    does the ground. Fails if the exclusion swallows an obstacle close under the wire."""
+    from process.dense_surface import VOXEL_M, _not_wires_or_supports
+
+    s = np.arange(-30.0, 30.0, 0.5)
+    wire = np.column_stack([s, np.zeros_like(s), np.full_like(s, 12.0)])
+    rng = np.random.default_rng(3)
+    xs = np.arange(-20.0, 20.0, VOXEL_M)
+    other = np.column_stack([xs, np.full_like(xs, 1.5), np.full_like(xs, 11.8)])
+    other += rng.normal(0, 0.03, other.shape)  # a voxel's scatter
+    g = np.arange(-10.0, 10.0, VOXEL_M)
+    gx, gy = np.meshgrid(g, g)
+    ground = np.column_stack([gx.ravel(), gy.ravel(), np.zeros(gx.size)])
+    # a crown: a half sphere of 3 m radius, its top 1.2 m under the wire
+    th, ph = np.meshgrid(np.linspace(0, 2 * np.pi, 60), np.linspace(0, np.pi / 2, 20))
+    crown = np.column_stack([5 + 3 * np.cos(th.ravel()) * np.cos(ph.ravel()),
+                             0.3 + 3 * np.sin(th.ravel()) * np.cos(ph.ravel()),
+                             7.8 + 3 * np.sin(ph.ravel())])
+    pts = np.vstack([other, ground, crown])
+    keep = _not_wires_or_supports(pts, [wire])
+    n1, n2 = len(other), len(other) + len(ground)
+    assert keep[:n1].mean() < 0.1  # the other conductor's points are not the surface
+    assert keep[n1:n2].all()
+    assert keep[n2:].all()
+    top = crown[np.argmax(crown[:, 2])]
+    assert 12.0 - top[2] == pytest.approx(1.2, abs=0.01)
