@@ -62,7 +62,12 @@ def main(argv: list[str]) -> int:
     py = ensure_env(EXTRAS)
     if task == "demo":
         return subprocess.call([str(py), "-m", "capture.cli", "demo", *rest], cwd=ROOT)
-    code = subprocess.call([str(py), "-m", "pytest", *rest], cwd=ROOT)
+    # on pytest-xdist workers, one per core, each test file kept on one worker (its module
+    # fixtures built once; tests/conftest.py groups them): the suite waits on real-time
+    # MAVLink flights as much as it computes. "-n 0" (or any -n) overrides it
+    workers = [] if any(a == "-n" or a.startswith("-n") for a in rest) else [
+        "-n", "auto", "--dist", "loadgroup"]
+    code = subprocess.call([str(py), "-m", "pytest", *workers, *rest], cwd=ROOT)
     if code == 5:
         print("dev.py: pytest collected no tests: that is a failure", file=sys.stderr)
         return 1

@@ -101,6 +101,20 @@ def shared_data(relative: str) -> Path:
     return path
 
 
+# `python3 dev.py test` runs the suite on pytest-xdist workers (--dist loadgroup): each
+# test file on one worker, so that its module fixtures (a simulated flight, a processed
+# run) are built once, not once per worker; the tests that share the drone-3wire run
+# (below) all on one worker, for the same reason across files
+SHARED_RUN_GROUP = "drone3"
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    for item in items:
+        shared = {"drone3_sim", "drone3_processed"} & set(getattr(item, "fixturenames", ()))
+        item.add_marker(pytest.mark.xdist_group(
+            SHARED_RUN_GROUP if shared else item.nodeid.split("::")[0]))
+
+
 @pytest.fixture
 def tmpfs(tmp_path: Path):
     """A factory of small real file systems (tmpfs) to fill up: ``tmpfs("1m")``."""
