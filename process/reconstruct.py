@@ -546,7 +546,12 @@ def _drop_non_parallel(problem: Problem, assoc: Association, points_enu, cfg: Pr
         wr = fit_wire(single, sol.state, 0, sol.catenaries[0])
         fits.append((sol.state.phi, wr.residual_px, height_above_ground(wr.points_enu,
                                                                         points_enu)))
-    phis = np.array([f[0] for f in fits])
+    # the wires' direction: the median of the tracks' azimuths, without the tracks fitted
+    # under the ground (mixes: since they reach this fit, their azimuths must not vote;
+    # with them in, the 2-deg test can drop true wires off a shifted median)
+    phis = np.array([f[0] for f in fits if not (f[2] is not None and f[2] < 0)])
+    if not np.isfinite(phis).any():
+        phis = np.array([f[0] for f in fits])
     med = float(np.nanmedian(phis)) if np.isfinite(phis).any() else 0.0
     keep = []
     for ti, (t, (phi, res_px, h)) in enumerate(zip(problem.tracks, fits)):
