@@ -205,7 +205,10 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
         out = workdir / f"sparse_{angle:g}"
         shutil.rmtree(out, ignore_errors=True)
         out.mkdir()
-        tracker = Tracker(progress, "SfM mapping", len(photos), "photos registered")
+        # "photos": placed so far while it runs; at its end all were tried, and the note
+        # says how many were registered ("10/10 photos registered" read as a success
+        # where the mapper could not start)
+        tracker = Tracker(progress, "SfM mapping", len(photos), "photos")
         tracker.note = f"initial triangulation angle {angle:g} deg"
         tracker.emit(force=True)
         with tracker.heartbeat():
@@ -217,7 +220,8 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
             rec = max(recs.values(), key=lambda r: r.num_reg_images())
             if best is None or rec.num_reg_images() > best.num_reg_images():
                 best, used_angle = rec, angle
-            tracker.set(tracker.total, note=f"{rec.num_reg_images()} registered")
+            tracker.set(tracker.total, note=f"{rec.num_reg_images()} of {len(photos)} "
+                        "registered")
             if best.num_reg_images() >= max(2, int(0.8 * len(photos))):
                 break
         else:
