@@ -77,6 +77,17 @@ class GroundStation:
         """The photos announced as taken (capture_result 1)."""
         return [m for _, m in list(self.captured) if m.capture_result == 1]
 
+    def wait_statustext(self, *words: str, timeout: float = 5.0) -> bool:
+        """Until a text holding every one of ``words`` has arrived (the ground station's
+        thread may be scheduled late on a loaded machine: what capture sent just before
+        it finished is then still in the socket)."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if any(all(w in t for w in words) for t in list(self.statustext)):
+                return True
+            time.sleep(0.01)
+        return False
+
     def wait_announced(self, n: int, timeout: float) -> bool:
         end = time.monotonic() + timeout
         while time.monotonic() < end:
@@ -426,13 +437,16 @@ def test_writer_dying_mid_flight_stops_capture_and_says_so(tmp_path: Path) -> No
     try:
         session, _log, _ap = run_session(tmp_path, 20.0, setup=inject,
                                         trigger=Trigger("interval", 0.1))
+        # the ground station heard it (failed once under pytest-xdist with a fixed 0.3 s
+        # here: its thread had not read the last texts yet)
+        said = gcs_box[0].wait_statustext("triggering stopped", "writer stopped")
         time.sleep(0.3)
     finally:
         for g in gcs_box:
             g.__exit__()
     gcs = gcs_box[0]
     assert session.failure is not None and "writer stopped" in session.failure
-    assert any("triggering stopped" in t and "writer stopped" in t for t in gcs.statustext)
+    assert said, gcs.statustext
     announced = gcs.announced()
     assert len(announced) >= 5
     assert_announced_on_disk(announced, tmp_path / "flight.mcap")
