@@ -62,16 +62,24 @@ def main(argv: list[str]) -> int:
     py = ensure_env(EXTRAS)
     if task == "demo":
         return subprocess.call([str(py), "-m", "capture.cli", "demo", *rest], cwd=ROOT)
-    # on pytest-xdist workers, one per core, each test file kept on one worker (its module
-    # fixtures built once; tests/conftest.py groups them): the suite waits on real-time
-    # MAVLink flights as much as it computes. "-n 0" (or any -n) overrides it
-    workers = [] if any(a == "-n" or a.startswith("-n") for a in rest) else [
-        "-n", "auto", "--dist", "loadgroup"]
-    code = subprocess.call([str(py), "-m", "pytest", *workers, *rest], cwd=ROOT)
-    if code == 5:
+    codes = [subprocess.call([str(py), "-m", "pytest", *args], cwd=ROOT)
+             for args in pytest_runs(rest)]
+    if all(c == 5 for c in codes):
         print("dev.py: pytest collected no tests: that is a failure", file=sys.stderr)
         return 1
-    return code
+    return next((c for c in codes if c not in (0, 5)), 0)
+
+
+def pytest_runs(rest: list[str]) -> list[list[str]]:
+    """The whole suite in two runs: all but the real-time tests on pytest-xdist workers,
+    one per core (tests/conftest.py keeps each file on one worker), then the real-time
+    tests (MAVLink at flight speed, millisecond timing) alone in one process. A selection
+    of the user's own (-n, -m, -k, paths) is one plain run."""
+    own = any(a.startswith(("-n", "-m", "-k")) or not a.startswith("-") for a in rest)
+    if own:
+        return [rest]
+    return [["-n", "auto", "--dist", "loadgroup", "-m", "not realtime", *rest],
+            ["-m", "realtime", *rest]]
 
 
 if __name__ == "__main__":

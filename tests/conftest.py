@@ -101,18 +101,27 @@ def shared_data(relative: str) -> Path:
     return path
 
 
-# `python3 dev.py test` runs the suite on pytest-xdist workers (--dist loadgroup): each
-# test file on one worker, so that its module fixtures (a simulated flight, a processed
-# run) are built once, not once per worker; the tests that share the drone-3wire run
-# (below) all on one worker, for the same reason across files
+# `python3 dev.py test` runs the suite in two parts. First everything but the real-time
+# tests on pytest-xdist workers (--dist loadgroup): each test file on one worker, so that
+# its module fixtures (a simulated flight, a processed run) are built once, not once per
+# worker; the tests that share the drone-3wire run (below) all on one worker, for the
+# same reason across files. Then the real-time tests (marked `realtime` here: MAVLink
+# over UDP at flight speed, capture killed at moments, time sync within milliseconds)
+# in one process: beside a worker's SfM their ground station's thread ran late and lost
+# STATUSTEXT chunks, and a clock jump was measured 13 ms off (two runs on 2 workers)
 SHARED_RUN_GROUP = "drone3"
+REALTIME_FILES = ("test_capture", "test_camera_protocol.py", "test_mavproxy.py",
+                  "test_sim_autopilot.py", "test_sim_replay_camera.py",
+                  "test_flightlog_recovery.py", "test_base_install.py")
 
 
 def pytest_collection_modifyitems(config, items) -> None:
     for item in items:
+        path = item.nodeid.split("::")[0]
+        if Path(path).name.startswith(REALTIME_FILES):
+            item.add_marker(pytest.mark.realtime)
         shared = {"drone3_sim", "drone3_processed"} & set(getattr(item, "fixturenames", ()))
-        item.add_marker(pytest.mark.xdist_group(
-            SHARED_RUN_GROUP if shared else item.nodeid.split("::")[0]))
+        item.add_marker(pytest.mark.xdist_group(SHARED_RUN_GROUP if shared else path))
 
 
 @pytest.fixture
