@@ -169,13 +169,17 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
 
     # 3. SfM (the priors stand in where it fails, below)
     jpegs = [(p.seq, p.data) for p in kept]
+    t = time.monotonic()
     try:
-        sfm, seconds["sfm"] = _sfm_or_error(jpegs, cal, records, workdir / "sfm", cfg.sfm,
-                                            progress)
+        sfm: object = run_sfm(jpegs, cal, records, workdir / "sfm", cfg.sfm,
+                              progress=progress)
+    except SfmError as exc:  # handled below, once the segmentation is in
+        sfm = exc
     except BaseException:  # Ctrl-C, a bug: the segmentation stops after its photo
         stop.set()
         seg_job.wait()
         raise
+    seconds["sfm"] = time.monotonic() - t
     undecoded, seconds["segmentation"] = seg_job.result()  # beside SfM: the two overlap
     warnings += seg_warnings
     # what SfM did, for the report also of a run that ends here
@@ -462,17 +466,6 @@ def _segment_photos(photos: list, cfg: SegmentConfig, segs: dict[int, Wires2D],
             warnings.append(f"photo {photo.seq}: no wire found")
         tracker.advance(1, note=f"photo {photo.seq}: {len(wires.wires)} wire(s)")
     return undecoded, time.monotonic() - t
-
-
-def _sfm_or_error(jpegs, cal, records, workdir: Path, cfg: SfmConfig, progress
-                  ) -> tuple[object, float]:
-    """run_sfm's result, or its SfmError (the priors stand in); and its seconds."""
-    t = time.monotonic()
-    try:
-        result = run_sfm(jpegs, cal, records, workdir, cfg, progress=progress)
-    except SfmError as exc:
-        result = exc
-    return result, time.monotonic() - t
 
 
 def _prior_doubt_px(records: dict, camera: CameraModel) -> float:
