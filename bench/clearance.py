@@ -45,37 +45,11 @@ from sim.world_flight import simulate_world_flight
 
 def true_reconstruction(scene, out: Path):
     """(rec, truth): the flight simulated, its reconstruction the truth (the module
-    docstring's ``--true-cameras``)."""
-    from types import SimpleNamespace
-
+    docstring's ``--true-cameras``: tests/truth_wires.py's, as the dense-surface test)."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from truth_wires import wire_result
+    from truth_wires import true_reconstruction as truth_as_reconstruction
 
-    from capture.rotations import quat_to_matrix
-    from process.camera_model import CameraModel
-    from sim.truth_surface import true_surface
-
-    log, truth_path = simulate_world_flight(scene, out, progress=lambda s: None)
-    truth = json.loads(truth_path.read_text())
-    world = build_world(scene)
-    seen_ids = {i for p in truth["photos"] for i in p["visible_wire_ids"]}
-    wires = [wire_result(tw, (0.02, 0.98)) for tw in world.wires if tw.id in seen_ids]
-    pts = np.vstack([w.points_enu for w in wires])
-    surface = true_surface(world, pts[:, :2].min(axis=0) - 8, pts[:, :2].max(axis=0) + 8)
-    rng = np.random.default_rng(scene.seed)
-    sfm = surface[rng.choice(len(surface), min(3000, len(surface)), replace=False)]
-    photos = sorted(truth["photos"], key=lambda p: p["seq"])
-    cam = truth["camera"]
-    camera = CameraModel(cam["width"], cam["height"],
-                         np.asarray(cam["K"], float).reshape(3, 3), np.asarray(cam["D"], float))
-    seqs = [p["seq"] for p in photos]
-    state = SimpleNamespace(
-        R=np.array([quat_to_matrix(p["q_enu_camera_xyzw"]) for p in photos]),
-        c=np.array([p["position_enu_m"] for p in photos], float))
-    rec = SimpleNamespace(solution=SimpleNamespace(state=state), camera=camera,
-                          problem=SimpleNamespace(seqs=seqs,
-                                                  cam_index={s: i for i, s in enumerate(seqs)}),
-                          wires=wires, sfm_points=sfm, log_path=str(log))
+    rec, truth, _, _ = truth_as_reconstruction(scene, out)
     return rec, truth
 
 

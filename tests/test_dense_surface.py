@@ -4,22 +4,15 @@ ground and the trees under the wires, apart from what SfM and the wire fit add."
 
 from __future__ import annotations
 
-import json
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
-from truth_wires import wire_result
+from truth_wires import true_reconstruction
 
-from capture.rotations import quat_to_matrix
-from process.camera_model import CameraModel
 from process.clearance import Surface, wire_clearance
 from process.dense_surface import dense_surface
 from sim.random_scene import random_scene
 from sim.scene import cap_megapixels
-from sim.truth_surface import photos_seeing, true_clearance, true_surface_normals, true_tops
-from sim.world import build_world
-from sim.world_flight import simulate_world_flight
+from sim.truth_surface import photos_seeing, true_clearance, true_tops
 
 COVERED = 0.75  # a metre whose 2 m cell the stereo covers this much (bench/clearance.py)
 
@@ -30,29 +23,8 @@ def forest(tmp_path_factory):
     reconstruction replaced by the truth: true cameras, the true wires seen in the
     photos, and for the disparity bounds (what SfM gives process) 3000 samples of the
     true surface under the line."""
-    out = tmp_path_factory.mktemp("dense")
-    scene = cap_megapixels(random_scene(22), 1.0)
-    log, truth_path = simulate_world_flight(scene, out, progress=lambda s: None)
-    truth = json.loads(truth_path.read_text())
-    world = build_world(scene)
-    seen_ids = {i for p in truth["photos"] for i in p["visible_wire_ids"]}
-    wires = [wire_result(tw, (0.02, 0.98)) for tw in world.wires if tw.id in seen_ids]
-    pts = np.vstack([w.points_enu for w in wires])
-    surface, normals = true_surface_normals(world, pts[:, :2].min(axis=0) - 8,
-                                            pts[:, :2].max(axis=0) + 8)
-    rng = np.random.default_rng(22)
-    sfm = surface[rng.choice(len(surface), 3000, replace=False)]
-    photos = sorted(truth["photos"], key=lambda p: p["seq"])
-    cam = truth["camera"]
-    camera = CameraModel(cam["width"], cam["height"], np.asarray(cam["K"], float).reshape(3, 3),
-                         np.asarray(cam["D"], float))
-    seqs = [p["seq"] for p in photos]
-    state = SimpleNamespace(R=np.array([quat_to_matrix(p["q_enu_camera_xyzw"]) for p in photos]),
-                            c=np.array([p["position_enu_m"] for p in photos], float))
-    rec = SimpleNamespace(solution=SimpleNamespace(state=state), camera=camera,
-                          problem=SimpleNamespace(seqs=seqs,
-                                                  cam_index={s: i for i, s in enumerate(seqs)}),
-                          wires=wires, sfm_points=sfm, log_path=str(log))
+    rec, truth, surface, normals = true_reconstruction(
+        cap_megapixels(random_scene(22), 1.0), tmp_path_factory.mktemp("dense"))
     return rec, truth, (surface, normals), dense_surface(rec)
 
 

@@ -1,11 +1,16 @@
 """The simulator's true wires as ``process`` WireResults, and what the photos would see
 of the supports: the input the line-model and clearance tests check ``process`` with.
 
-Built from ``sim.world``'s pylons and wires only (no textures: ~0.1 s a scene)."""
+Built from ``sim.world``'s pylons and wires only (no textures: ~0.1 s a scene), but for
+``true_reconstruction``, which flies and renders the scene (the dense-surface test and
+``bench/clearance.py --true-cameras``)."""
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -69,3 +74,45 @@ def seen_points(world, rng: np.random.Generator, pylons: bool = True) -> np.ndar
                                                       z])
                 parts.append(leg + rng.normal(0, 0.03, leg.shape))
     return np.vstack(parts)
+
+
+SFM_SAMPLES = 3000  # true surface points standing in for the SfM points (their density)
+
+
+def true_reconstruction(scene, out: Path):
+    """(rec, truth, surface, normals): the scene flown and rendered into ``out``
+    (flight.mcap, truth.json), its reconstruction replaced by the truth: the true
+    cameras, the true wires the photos see (2 % to 98 % of their span), and, where
+    ``process`` has its SfM points (the dense surface's corridor and disparity bounds),
+    SFM_SAMPLES samples of the true surface under the line; ``surface``, ``normals``:
+    that true surface (sim.truth_surface.true_surface_normals) 8 m around the wires.
+    What the dense surface measures on it is its own error, apart from SfM's and the
+    wire fit's."""
+    from capture.rotations import quat_to_matrix
+    from process.camera_model import CameraModel
+    from sim.truth_surface import true_surface_normals
+    from sim.world import build_world
+    from sim.world_flight import simulate_world_flight
+
+    log, truth_path = simulate_world_flight(scene, out, progress=lambda s: None)
+    truth = json.loads(truth_path.read_text())
+    world = build_world(scene)
+    seen_ids = {i for p in truth["photos"] for i in p["visible_wire_ids"]}
+    wires = [wire_result(tw, (0.02, 0.98)) for tw in world.wires if tw.id in seen_ids]
+    pts = np.vstack([w.points_enu for w in wires])
+    surface, normals = true_surface_normals(world, pts[:, :2].min(axis=0) - 8,
+                                            pts[:, :2].max(axis=0) + 8)
+    rng = np.random.default_rng(scene.seed)
+    sfm = surface[rng.choice(len(surface), min(SFM_SAMPLES, len(surface)), replace=False)]
+    photos = sorted(truth["photos"], key=lambda p: p["seq"])
+    cam = truth["camera"]
+    camera = CameraModel(cam["width"], cam["height"], np.asarray(cam["K"], float).reshape(3, 3),
+                         np.asarray(cam["D"], float))
+    seqs = [p["seq"] for p in photos]
+    state = SimpleNamespace(R=np.array([quat_to_matrix(p["q_enu_camera_xyzw"]) for p in photos]),
+                            c=np.array([p["position_enu_m"] for p in photos], float))
+    rec = SimpleNamespace(solution=SimpleNamespace(state=state), camera=camera,
+                          problem=SimpleNamespace(seqs=seqs,
+                                                  cam_index={s: i for i, s in enumerate(seqs)}),
+                          wires=wires, sfm_points=sfm, log_path=str(log))
+    return rec, truth, surface, normals
