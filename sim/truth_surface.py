@@ -2,7 +2,7 @@
 the clearance bench and the DSM test measure ``process``'s clearance against.
 
 The surface is everything solid as the renderer draws it: the terrain, each tree's two
-crossed crown quads (an ellipse of crown in each) and trunk, roofs, fence tops, sampled
+crossed crown quads (where the crown's texture is opaque: its ragged rim) and trunk, roofs, fence tops, sampled
 every ``SAMPLE_M``. The true clearance of a wire metre uses ``process``'s definition
 (``process/clearance.py``): height over the highest surface point within
 ``CELL_RADIUS_M`` horizontally and under it.
@@ -38,13 +38,13 @@ def true_surface_normals(world, lo: np.ndarray, hi: np.ndarray
     dzdy = (world.terrain.height(x, y + h) - world.terrain.height(x, y - h)) / (2 * h)
     parts = [np.column_stack([x, y, world.terrain.height(x, y)])]
     normals = [np.column_stack([-dzdx, -dzdy, np.ones_like(x)])]
-    for tr in world.trees:  # two crossed vertical quads, an ellipse of crown in each
+    for tr in world.trees:  # two crossed vertical quads, the crown's texture on each
         r = tr.crown_radius_m
         c = np.asarray(tr.base_enu_m, float) + [0, 0, tr.height_m - r]
         if np.any(c[:2] < lo - r) or np.any(c[:2] > hi + r):
             continue
         u, v = np.meshgrid(np.arange(-r, r, SAMPLE_M), np.arange(-r, r, SAMPLE_M))
-        inside = (u / r) ** 2 + (v / r) ** 2 <= 1
+        inside = crown_opaque(tr, u, v)
         for yaw in (tr.yaw_rad, tr.yaw_rad + math.pi / 2):
             d = np.array([math.cos(yaw), math.sin(yaw), 0.0])
             parts.append(c + np.outer(u[inside], d) + np.outer(v[inside], [0, 0, 1.0]))
@@ -71,6 +71,33 @@ def true_surface_normals(world, lo: np.ndarray, hi: np.ndarray
     nrm = nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
     keep = np.all((pts[:, :2] >= lo) & (pts[:, :2] <= hi), axis=1)
     return pts[keep], nrm[keep]
+
+
+# a crown texture's pixel is drawn solid from this opacity on: the renderer blends the
+# texture by its alpha, and the alpha ramps from 0 to 1 over 1/12 of the radius at the
+# ragged rim (sim/textures.foliage), so 0.5 is the rim's middle (0.1 or 0.9 would move
+# the rim by ~0.03 r, a tenth of a metre at the largest crowns)
+CROWN_ALPHA = 0.5
+
+
+def crown_opaque(tree, u_m: np.ndarray, v_m: np.ndarray) -> np.ndarray:
+    """Where on a crown quad (u across it, v up from the crown's centre, metres) the
+    renderer draws the crown: the texture's alpha there (sim/render.py maps the texture's
+    first row to the quad's top, +r, and its first column to -r) at least CROWN_ALPHA.
+    The texture's rim is ragged (0.74-0.96 of the radius at the top: random-22's
+    corridor crowns drawn 0.19 m lower than a full ellipse's top at the median, 0.57 m at
+    p95), so a full ellipse of radius r is not what the photos show."""
+    import cv2
+
+    r = tree.crown_radius_m
+    alpha = tree.texture[:, :, 3].astype(np.float32) / 255.0
+    th, tw = alpha.shape
+    u_m, v_m = np.atleast_2d(np.asarray(u_m, float)), np.atleast_2d(np.asarray(v_m, float))
+    col = ((u_m + r) / (2 * r) * (tw - 1)).astype(np.float32)
+    row = ((r - v_m) / (2 * r) * (th - 1)).astype(np.float32)
+    a = cv2.remap(alpha, col, row, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                  borderValue=0.0)
+    return a >= CROWN_ALPHA
 
 
 def true_clearance(points_enu: np.ndarray, truth_wire: np.ndarray, surface: np.ndarray

@@ -213,11 +213,13 @@ def test_a_dsm_geotiff_of_the_true_forest_gives_the_true_clearance(forest, tmp_p
     # moves <= 0.35 m sideways; on the scene's ground (slope 9.6 % along, 2.8 % across)
     # that is <= 0.04 m; a crown (the renderer's vertical quads) that the cell's rim cuts
     # is in or out of the 2 m cell whole: metres of many metres' error, a few per cent
+    # (8 % with crowns as full ellipses; 10.1 % with the texture's ragged rim, which
+    # puts more crown edge within a DSM cell of the 2 m cell's rim: bound 12 %)
     p50, p90, worst = np.percentile(err, [50, 90, 100])
     print(f"DSM vs truth: p50 {p50:.4f} p90 {p90:.4f} max {worst:.4f} m, "
           f"> 0.3 m: {np.mean(err > 0.3):.3f}")
     assert np.percentile(err, 50) < 0.04
-    assert np.mean(err > 0.3) < 0.1
+    assert np.mean(err > 0.3) < 0.12
     assert (true < wc.vertical_m.max()).all()  # something lies under the line
     assert np.nanmin(true) < np.nanmax(true) - 3  # trees: not flat ground
 
