@@ -88,6 +88,10 @@ DETECTOR_GRID: dict[str, dict] = {
     # (cables on some candidate 59 -> 63); sim 278 -> 281/335, 9 off; PLDM ODS 0.955 ->
     # 0.952, mendeley 0.878 -> 0.875; objective 0.864 -> 0.868 (< 0.005 ahead: not shipped)
     "border chord": {"border_chord_length": True},
+    # pieces of one wire joined whatever their polarity, each point keeping its own (a
+    # sunlit cable: bright over dark grass, dark over bright road; segment_ridge
+    # merge_across_polarity)
+    "mixed polarity": {"merge_across_polarity": True},
 }
 # Round 1 of this grid (shipped then 90/98; the same folds and objective), entries since
 # dropped because every outer fold's training folds scored them below the shipped setting

@@ -24,7 +24,7 @@ import numpy as np
 FEATURES = ("length_frac", "span_frac", "coverage", "rms_rel", "snr", "contrast",
             "step_ratio", "steady", "width_rel", "width_growth", "sat_excess",
             "texture_asym", "parallel", "heuristic", "side_var", "plateau", "outer_ratio",
-            "side_sat", "side_texture", "width_cv")
+            "side_sat", "side_texture", "width_cv", "border_ends")
 CLIP_SIGMA = 3.0  # a feature beyond this many training sigmas counts as this far, no further
 
 MODEL_PATH = Path(__file__).with_name("seg_confidence.json")

@@ -29,7 +29,13 @@ feed the curve classifier (``seg_confidence``); the names say what each measures
   painted line thick and textured-sided, so width alone need not count against a curve;
 - a cable keeps one width along its length (``width_cv``: the spread of the width
   measured profile by profile, over its median); a painted line's paint wears and a
-  kerb's shadow comes and goes.
+  kerb's shadow comes and goes;
+- a cable crosses the frame or ends at its support, so its ends lie at the frame's
+  border (``border_ends``: the fraction of its two ends there, as the detector found
+  them); a painted dash, a kerb's end, a seam between slabs ends inside the frame.
+
+A curve the detector joined across a change of background (``polarity_px``, see
+``wires2d.point_polarity``) is measured point by point with each point's own polarity.
 """
 
 from __future__ import annotations
@@ -37,12 +43,12 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .wires2d import Wire2D, normals_of
+from .wires2d import Wire2D, normals_of, point_polarity
 
 MEASURED = ("length_frac", "span_frac", "coverage", "rms_rel", "sag_frac", "snr", "contrast",
            "step_ratio", "steady", "width_rel", "width_growth", "sat_excess", "brightness",
            "texture_asym", "parallel", "polarity", "heuristic", "side_var", "plateau",
-           "outer_ratio", "side_sat", "side_texture", "width_cv")
+           "outer_ratio", "side_sat", "side_texture", "width_cv", "border_ends")
 MAX_SAMPLES = 256  # profiles per curve: enough for medians, cheap at 6000x4000
 
 
@@ -94,14 +100,16 @@ def curve_features(gray: np.ndarray, color: np.ndarray | None, wire: Wire2D,
     ys = (q[:, 1:2] + nrm[:, 1:2] * offs[None]).astype(np.float32)
     g = cv2.remap(gray, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
                   ).astype(np.float32)
-    sign = 1.0 if wire.polarity > 0 else -1.0
+    # each profile's polarity (one for the whole curve unless it was joined across a
+    # change of background), as a column: (n, 1)
+    sign = np.where(point_polarity(wire, len(q)) > 0, 1.0, -1.0).astype(np.float32)[:, None]
     core = np.abs(offs) <= r_core
     left = (offs < -(width / 2 + 2)) & (offs >= -r_side)
     right = (offs > width / 2 + 2) & (offs <= r_side)
     outer = np.abs(offs) > r_side
-    centre = (g[:, core] * sign).max(axis=1) * sign
+    centre = (g[:, core] * sign).max(axis=1) * sign[:, 0]
     gl, gr = np.median(g[:, left], axis=1), np.median(g[:, right], axis=1)
-    contrast_i = (centre - 0.5 * (gl + gr)) * sign
+    contrast_i = (centre - 0.5 * (gl + gr)) * sign[:, 0]
     noise_i = 0.5 * (g[:, left].std(axis=1) + g[:, right].std(axis=1)) + 1.0
     step_i = np.abs(gl - gr)
     # width at half contrast, per profile, from the signed profile above the side level
@@ -121,7 +129,7 @@ def curve_features(gray: np.ndarray, color: np.ndarray | None, wire: Wire2D,
     w_a = np.median(width_i[:third]) + 0.5
     w_b = np.median(width_i[-third:]) + 0.5  # + 0.5 px: a 1 px wire's width is not noise
     outer_level = np.median(g[:, outer], axis=1)
-    outer_ratio = float(np.median((centre - outer_level) * sign / np.maximum(
+    outer_ratio = float(np.median((centre - outer_level) * sign[:, 0] / np.maximum(
         np.abs(contrast_i), 1.0)))
     if color is not None and color.ndim == 3:
         s = _saturation(cv2.remap(color, xs, ys, cv2.INTER_LINEAR,
@@ -169,4 +177,16 @@ def curve_features(gray: np.ndarray, color: np.ndarray | None, wire: Wire2D,
         "side_texture": float(np.log(np.median(np.minimum(sl, sr)) / 255.0)),
         "width_cv": float(np.median(np.abs(width_i - np.median(width_i))) /
                           (np.median(width_i) + 0.5)),
+        # as the detector found the curve (segment_ridge._to_wire: within its ridge kernel's
+        # reach); a curve made by hand: within 0.005 x the diagonal, that reach (3 x 2.6 px)
+        # at the detector's 1600 px working size
+        "border_ends": float(extra.get("border_ends", _border_ends(pts, w, h, 0.005 * diag))),
     }
+
+
+def _border_ends(pts: np.ndarray, w: int, h: int, near_px: float) -> float:
+    """The fraction of a polyline's two ends within ``near_px`` of the frame's border."""
+    ends = pts[[0, -1]]
+    edge = np.minimum(np.minimum(ends[:, 0], w - 1 - ends[:, 0]),
+                      np.minimum(ends[:, 1], h - 1 - ends[:, 1]))
+    return float(np.mean(edge <= near_px))
