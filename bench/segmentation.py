@@ -123,7 +123,8 @@ def candidates(photos: list[Photo], overrides: dict | None = None) -> list[dict]
     the detector's code and configuration."""
     src = (Path(__file__).resolve().parents[1] / "process")
     key = hashlib.sha1(repr(candidate_config(overrides)).encode() + b"".join(
-        (src / f).read_bytes() for f in ("segment_ridge.py", "seg_features.py", "segment.py")
+        (src / f).read_bytes() for f in ("segment_ridge.py", "seg_features.py", "segment.py",
+                                          "wires2d.py")
     )).hexdigest()[:12]
     out = []
     for ds in dict.fromkeys(p.dataset for p in photos):  # one cache file per data set
