@@ -1,7 +1,8 @@
 """Where the time of `wirescan process` goes, per stage, and how it grows.
 
     python bench/speed.py [--cases handheld-3000:7,handheld-6000:7,drone-3wire:11,corridor:30,corridor:60]
-                          [--random 1,2,3] [--cache DIR]
+                          [--random 1,2,3] [--sift-sizes 1600,2400,3200] [--sequential]
+                          [--cache DIR]
 
 A case is ``SCENE:PHOTOS[:MATCHING]``: ``handheld-3000`` and ``handheld-6000`` are the
 paper's setting (handheld-6wire) at 3000x2000 and at its own 6000x4000 px,
@@ -10,7 +11,12 @@ lengthened (spans repeated, photos every 12 m) to PHOTOS photos; MATCHING
 (``auto`` by default, or ``exhaustive``) sets the SfM pairs. ``--random SEEDS`` adds
 flights of the randomised family (``sim world --random SEED``) with their own photo
 counts. Simulated logs are kept in ``--cache`` (rendering a 60-photo corridor takes
-minutes), so a second run measures the processing only.
+minutes), so a second run measures the processing only. ``--sift-sizes`` runs every
+case once per SIFT extraction size (``--sift-max-size``, px of the longer side) so that
+speed and accuracy are read against the size on the same flights (issue 14: "extraction
+sized to what the wires need: measure accuracy against size"). ``--sequential`` runs
+each case a second time with the segmentation before SfM instead of beside it (the
+overlap's gain, measured on the same flights in one run).
 
 Per case, one row: seconds of each stage (wall clock), the process's CPU seconds,
 SfM pairs against the exhaustive count, photos registered, solver evaluations, and
@@ -26,6 +32,7 @@ import argparse
 import itertools
 import json
 import os
+import shutil
 import sys
 import time
 import tomllib
@@ -128,17 +135,27 @@ class CpuByStage:
         self.stage, self.mark, self.wall_mark = name, now, wall
 
 
-def run_case(case: str, cache: Path) -> dict:
+def run_case(case: str, cache: Path, sift_px: int | None = None,
+             overlap: bool = True) -> dict:
     log, truth_path, t_render = simulated(case, cache)
     matching = case.split(":")[2] if case.count(":") == 2 else "auto"
-    cfg = ProcessConfig(sfm=SfmConfig(matching=matching))
+    sfm = SfmConfig(matching=matching)
+    if sift_px is not None:
+        sfm = SfmConfig(matching=matching, max_image_size=sift_px)
+        case = f"{case}@{sift_px}"
+    if not overlap:
+        case = f"{case}@seq"
+    cfg = ProcessConfig(sfm=sfm, overlap_segmentation=overlap)
     from capture.flightlog import FlightLog
 
     fl = FlightLog.open(log)
     cal = fl.calibration
     row = {"case": case, "photos": len(fl.photos), "mp": cal.width * cal.height / 1e6,
            "render_s": t_render}
-    work = cache / "work" / case.replace(":", "-")
+    work = cache / "work" / case.replace(":", "-").replace("@", "-")
+    # a kept work folder would let SfM reuse its features and matches (process/sfm.py's
+    # features.key): every case is timed from the photos
+    shutil.rmtree(work, ignore_errors=True)
     cpu0, t0 = time.process_time(), time.monotonic()
     try:
         cpu = CpuByStage()
@@ -209,7 +226,9 @@ def growth(rows: list[dict]) -> list[str]:
     by_scene: dict[str, list[dict]] = {}
     for r in rows:
         if "error" not in r and not r["case"].startswith("random"):
-            key = r["case"].split(":")[0] + ":" + (r["case"].split(":") + ["auto"])[2]
+            base, _, px = r["case"].partition("@")
+            key = (base.split(":")[0] + ":" + (base.split(":") + ["auto"])[2]
+                   + (f"@{px}" if px else ""))
             by_scene.setdefault(key, []).append(r)
     for key, rs in by_scene.items():
         rs.sort(key=lambda r: r["photos"])
@@ -228,6 +247,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cases", default=CASES)
     ap.add_argument("--random", default="", help="seeds of the randomised family, e.g. 1,2,3")
+    ap.add_argument("--sift-sizes", default="",
+                    help="run each case at each of these SIFT sizes (px), e.g. 1600,2400,3200")
+    ap.add_argument("--sequential", action="store_true",
+                    help="also run each case with the segmentation before SfM")
     ap.add_argument("--cache", type=Path, default=Path("/tmp/wirescan-speed"))
     args = ap.parse_args()
     args.cache.mkdir(parents=True, exist_ok=True)
@@ -237,10 +260,13 @@ def main() -> None:
           flush=True)
     print(HEADER, flush=True)
     rows = []
+    sizes = [int(v) for v in args.sift_sizes.split(",") if v] or [None]
     for case in cases:
-        r = run_case(case, args.cache)
-        rows.append(r)
-        print(line(r), flush=True)
+        for px in sizes:
+            for overlap in (True, False) if args.sequential else (True,):
+                r = run_case(case, args.cache, px, overlap)
+                rows.append(r)
+                print(line(r), flush=True)
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
     print("\nGrowth with the photos (stage seconds at the larger count / at the smaller)")
     print("\n".join(growth(rows)))

@@ -72,6 +72,9 @@ class ProcessConfig:
     paper: PaperConfig = field(default_factory=PaperConfig)
     # ground control points (OpenDroneMap gcp_list.txt) the model is brought onto after SfM
     gcp_file: str | None = None
+    # the segmentation in a thread beside SfM (True), or all of it before SfM (False: what
+    # bench/speed.py --sequential compares the overlap with)
+    overlap_segmentation: bool = True
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -166,6 +169,8 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     seg_job = Background(_segment_photos, kept, cfg.segmentation, segs, seg_warnings,
                          Tracker(progress, "segmentation", n_total, "photos"), stop,
                          name="segmentation")
+    if not cfg.overlap_segmentation:
+        seg_job.wait()
 
     # 3. SfM (the priors stand in where it fails, below)
     jpegs = [(p.seq, p.data) for p in kept]
