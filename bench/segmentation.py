@@ -62,8 +62,10 @@ simulator's renders of seeds < 1000, each data set dealt round the folds):
   curve features (process/seg_features.py) are measurements, no thresholds: which ones to
       measure was chosen by looking at curves in all three real sets (outer_ratio and
       side_sat after the held-back confidences of all 8 TTPLA photos; side_texture and
-      width_cv after the thick dark cables on sky of TTPLA 53_00231); the outer band's
-      width (2 x the curve's width) is a double yellow line's geometry, not fitted
+      width_cv after the thick dark cables on sky of TTPLA 53_00231; border_ends after the
+      previous round's off-cable curves, its reach the detector's 3 x widest sigma); the
+      outer band's width (2 x the curve's width) is a double yellow line's geometry, not
+      fitted
   classifier coefficients (process/seg_confidence.py): fitted on the training folds only,
       each data set weighing alike
   classifier L2 penalty: chosen inside the training folds (inner 4-fold split)
@@ -79,7 +81,6 @@ simulator's renders of seeds < 1000, each data set dealt round the folds):
 # product of 7 constants would be 100+ detection passes, 3 min each on 2 shared cores).
 DETECTOR_GRID: dict[str, dict] = {
     "shipped": {},  # sigmas 1.0/1.6/2.6, hysteresis 85/97, grouping 3 px, length 0.15
-    "hyst 90/98": {"low_percentile": 90.0, "high_percentile": 98.0},  # shipped before
     "hyst 80/96": {"low_percentile": 80.0, "high_percentile": 96.0},
     "length 0.10": {"min_length_frac": 0.10},  # short dead-end spans
     # a curve with an end at the frame's border: 0.15 of its line's run across the frame,
@@ -90,7 +91,11 @@ DETECTOR_GRID: dict[str, dict] = {
     "border chord": {"border_chord_length": True},
     # pieces of one wire joined whatever their polarity, each point keeping its own (a
     # sunlit cable: bright over dark grass, dark over bright road; segment_ridge
-    # merge_across_polarity)
+    # merge_across_polarity, side lobes dropped first). Dev run (5-fold held back, not
+    # nested, with border_ends): TTPLA 49/66, 13 off -> 41/66, 9 off (cables on some
+    # candidate 59 -> 50), PLDM 0.952 -> 0.934, sim 278 -> 216/335; without the side-lobe
+    # step 49/66, 15 off (59 on a candidate); with a stricter one (lobe 1.5x weaker than
+    # the line beside it, 1.2-2.2 scales away) 47/66, 15 off (57)
     "mixed polarity": {"merge_across_polarity": True},
 }
 # Round 1 of this grid (shipped then 90/98; the same folds and objective), entries since
@@ -101,7 +106,9 @@ ROUND1 = """  round 1 (shipped 90/98): shipped 0.845 0.828 0.850 0.840 0.829
       length 0.10 0.848 0.850 0.844 0.852 0.844 (chosen in fold 4)
       hyst 93/99 0.792 0.796 0.777 0.785 0.769   sigma+4.2 (ridge scale 4.2 px added)
       0.817 0.825 0.842 0.847 0.836   group 5px 0.806 0.813 0.833 0.824 0.808
-      gap 0.25 x diagonal 0.841 0.826 0.850 0.834 0.828: dropped"""
+      gap 0.25 x diagonal 0.841 0.826 0.850 0.834 0.828: dropped
+  round 2 (shipped 85/97): hyst 90/98 (shipped in round 1) 0.845 0.828 0.850 0.840 0.829
+      against shipped 0.865 0.854 0.854 0.858 0.843: below it in every fold, dropped"""
 
 
 def candidate_config(overrides: dict | None = None) -> SegmentConfig:
