@@ -25,6 +25,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .camera_model import CameraModel, Pose
+from .pass_regroup import Depths, reassign_on_planes, regroup_across_passes, viewpoint_passes
 from .problem import Curve, State
 from .wires2d import Wires2D
 
@@ -216,6 +217,21 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
 
     groups = _reassign(curves, _group(curves, cost, cast_sz, tol, best), best, cost,
                        cast_sz, tol, cfg)
+    # a flight of two passes: each group's parts from the two must agree in depth
+    pass_of_cam = viewpoint_passes(state.c)
+    if pass_of_cam.any():
+        mid = cost.shape[2] // 2
+        depths = Depths(curves, rays, camera, cost, dists, base, grazing, _pair_cost, cfg)
+
+        def compatible(G: list[int]) -> bool:
+            return _compatible(G, curves, cost, cast_sz, tol, mid)
+
+        groups = regroup_across_passes(curves, groups, {s: int(pass_of_cam[cam_of[s]])
+                                                        for s in seqs}, depths, compatible,
+                                       tol)
+        # one pass's near and far wire look alike in its photos: each curve judged on the
+        # groups' own planes (random-9 on its SfM cameras: 10 of 14 groups mixed -> 6)
+        groups = reassign_on_planes(curves, groups, depths, compatible)
     out = Association([], [], phi)
     out.pairs_measured = evaluated
     out.pairs_possible = len(dists) * sum(

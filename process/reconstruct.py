@@ -30,6 +30,7 @@ from .run_record import RunRecord, sfm_summary
 from .segment import SegmentConfig, segment
 from .segment_ridge import RidgeConfig
 from .sfm import SfmConfig, SfmError, image_name, run_sfm
+from .span_cut import split_at_supports
 from .threads import Background, limit_blas_threads
 from .wire_fit import WireResult, fit_wire, height_above_ground
 from .wires2d import Wires2D
@@ -329,6 +330,11 @@ def checked_tracks(curves: list, poses: dict[int, Pose], camera: CameraModel, po
     _drop_ground_structures(problem, assoc, points_enu, cfg, warnings,
                             fit_later=sfm_cameras)
     stages["ground"] = [_members(t.curves) for t in problem.tracks]
+    # the same conductor of consecutive spans of a straight line: one plane, one track,
+    # several catenaries (process/span_cut.py)
+    problem.tracks = [piece for t in problem.tracks
+                      for piece in split_at_supports(problem, t, cfg.max_wire_residual_px)]
+    stages["spans"] = [_members(t.curves) for t in problem.tracks]
     if sfm_cameras:  # on the priors alone every track is off by their doubt
         _drop_non_parallel(problem, assoc, points_enu, cfg, warnings)
     stages["non_parallel"] = [_members(t.curves) for t in problem.tracks]
@@ -524,23 +530,26 @@ def _drop_non_parallel(problem: Problem, assoc: Association, points_enu, cfg: Pr
     if not problem.tracks:
         return
     fits = []
-    for t in problem.tracks:
+    tracks = list(problem.tracks)
+    strays_of: dict[int, list] = {}  # per track (id): the curves taken out as stray
+    for t in tracks:
+        strays: list = []
         try:
             single, sol = _fit_alone(problem, t, cfg)
-            stray = 0
             for _ in range(3):  # the worst first: the fit that judges the others improves
                 bad = _stray_curves(t, sol, cfg)
                 if not bad:
                     break
+                strays += [c for i, c in enumerate(t.curves) if i in bad]
                 t.curves = [c for i, c in enumerate(t.curves) if i not in bad]
-                stray += len(bad)
                 single, sol = _fit_alone(problem, t, cfg)
         except ValueError:  # the fit ran off to infinity (lund's building edges): no catenary
             fits.append((np.nan, np.nan, None))
             continue
-        if stray:
-            warnings.append(f"{stray} curve(s) taken for one wire lie off it (clutter next "
-                            f"to the wire?); left out of it")
+        strays_of[id(t)] = strays
+        if strays:
+            warnings.append(f"{len(strays)} curve(s) taken for one wire lie off it (clutter "
+                            f"next to the wire?); left out of it")
         wr = fit_wire(single, sol.state, 0, sol.catenaries[0])
         fits.append((sol.state.phi, wr.residual_px, height_above_ground(wr.points_enu,
                                                                         points_enu)))
@@ -552,20 +561,30 @@ def _drop_non_parallel(problem: Problem, assoc: Association, points_enu, cfg: Pr
         phis = np.array([f[0] for f in fits])
     med = float(np.nanmedian(phis)) if np.isfinite(phis).any() else 0.0
     keep = []
-    for ti, (t, (phi, res_px, h)) in enumerate(zip(problem.tracks, fits)):
+    todo = list(zip(tracks, fits))
+    while todo:
+        t, (phi, res_px, h) = todo.pop(0)
         off = abs(np.degrees(np.angle(np.exp(1j * (phi - med)))))
         under = h is not None and h < 0  # a mix: no real thing lies under the ground
+        out = strays_of.pop(id(t), [])  # the curves taken out of it
         if (h is None or h >= cfg.min_wire_height_m or under) and (under or not (
                 off <= cfg.max_azimuth_spread_deg and res_px <= cfg.max_wire_residual_px)):
             rescued = _rescue(problem, t, med, points_enu, cfg)
             if rescued is not None and (rescued[1][2] is None
                                         or rescued[1][2] >= cfg.min_wire_height_m):
                 left = t.photos - rescued[0].photos
+                kept_ids = {id(c) for c in rescued[0].curves}
+                out = out + [c for c in t.curves if id(c) not in kept_ids]
                 t.curves = rescued[0].curves
                 phi, res_px, h = rescued[1]
                 off = abs(np.degrees(np.angle(np.exp(1j * (phi - med)))))
                 warnings.append(f"the curves of {left} photo(s) taken for one wire belong "
                                 f"to another (the rest fits one catenary); left out of it")
+        rest = _split_off(problem, t, out, points_enu, cfg)
+        if rest is not None:  # a mix of two wires: the other's curves judged as a wire
+            todo.append(rest)
+            warnings.append(f"a curve group held two wires: {rest[0].photos} photo(s) of "
+                            f"it judged as a wire of their own")
         if h is not None and h < cfg.min_wire_height_m:
             warnings.append(_low_curve(t, h))
         elif off > cfg.max_azimuth_spread_deg:
@@ -612,6 +631,26 @@ def _rescue(problem: Problem, track: Track, median_phi: float, points_enu,
             return cur, (sol.state.phi, wr.residual_px,
                          height_above_ground(wr.points_enu, points_enu))
     return None
+
+
+def _split_off(problem: Problem, track: Track, out: list, points_enu, cfg: ProcessConfig
+               ) -> tuple[Track, tuple] | None:
+    """The curves taken out of ``track`` (as stray, by ``_rescue``) as a track of their
+    own, with its fit alone (azimuth, residual px, height over the ground), when they
+    come from ``min_photos_per_wire`` photos or more: a group that mixes two wires seen
+    in three photos or more each (two passes over two wires, or a far wire's curves
+    joined to a near one) holds a second wire, and the checks judge it next like any
+    track. None when too few photos are left or the fit runs off."""
+    rest = replace(track, curves=list(out))
+    if rest.photos < cfg.min_photos_per_wire:
+        return None
+    try:
+        single, sol = _fit_alone(problem, rest, cfg)
+    except ValueError:
+        return None
+    wr = fit_wire(single, sol.state, 0, sol.catenaries[0])
+    return rest, (sol.state.phi, wr.residual_px, height_above_ground(wr.points_enu,
+                                                                     points_enu))
 
 
 def _fit_alone(problem: Problem, track: Track, cfg: ProcessConfig
