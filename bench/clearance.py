@@ -49,7 +49,7 @@ def true_reconstruction(scene, out: Path):
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
     from truth_wires import true_reconstruction as truth_as_reconstruction
 
-    rec, truth, _, _ = truth_as_reconstruction(scene, out)
+    rec, truth, *_ = truth_as_reconstruction(scene, out)
     return rec, truth
 
 
@@ -129,7 +129,8 @@ def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = Fals
         true = true_clearance(here, tpts, surface)
         ours_over_true = true_clearance(here, here, surface)  # our wire, the true surface
         tops = true_tops(here, tpts, surface)
-        seen_by = photos_seeing(tops, truth["photos"], truth["camera"], surface, normals)
+        seen_by = photos_seeing(tops, truth["photos"], truth["camera"], surface, normals,
+                                world=world)
         wire_dz = here[:, 2] - tpts[cKDTree(tpts[:, :2]).query(here[:, :2])[1], 2]
         rows.append((wc, true, ours_over_true, seen_by, wire_dz))
     out = {"scene": scene.name, "surface": sfm.name, "wires": len(rec.wires),

@@ -151,14 +151,72 @@ NEAR_TARGET_M = 0.5  # the last stretch of the ray: the target's own surface
 MIN_SEEN_PX = 5.0
 
 
+def _crown_quads(world) -> list[tuple[object, np.ndarray, np.ndarray, np.ndarray]]:
+    """Per tree, per quad in the order sim/render.py draws them: (tree, centre, axis
+    across the quad, its normal), horizontal axes."""
+    out = []
+    for tr in world.trees:
+        c = np.asarray(tr.base_enu_m, float) + [0, 0, tr.height_m - tr.crown_radius_m]
+        for yaw in (tr.yaw_rad, tr.yaw_rad + math.pi / 2):
+            d = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+            out.append((tr, c, d, np.array([-d[1], d[0], 0.0])))
+    return out
+
+
+def _on_quad(target: np.ndarray, quads: list, near: list[int]) -> int | None:
+    """The crown quad (index into ``quads``) the target lies on (within a sample), if any."""
+    for k in near:
+        tr, c, d, n = quads[k]
+        off = target - c
+        if abs(float(off @ n)) <= 0.5 * SAMPLE_M and abs(float(off @ d)) <= tr.crown_radius_m \
+                and abs(float(off[2])) <= tr.crown_radius_m:
+            return k
+    return None
+
+
+def _painted_over(cam: np.ndarray, target: np.ndarray, own: int | None, quads: list,
+                  near: list[int]) -> bool:
+    """Whether a crown quad the renderer draws after the target's own surface covers its
+    pixel, whatever its depth: sim/render.py paints the ground first, then objects far to
+    near by the distance of their base, each tree's second quad over its first, so a
+    crown drawn later hides the target even where it lies behind it (random-22: the
+    nearer half of every crown's first quad is painted over by the second)."""
+    ray = target - cam
+    dist = float(np.linalg.norm(ray))
+    if own is None:  # the ground (or a roof, a fence): every crown is drawn after it
+        later = near
+    else:
+        d_own = float(np.linalg.norm(np.asarray(quads[own][0].base_enu_m) - cam))
+        later = [k for k in near if k != own and (
+            quads[k][0] is quads[own][0] and k > own
+            or quads[k][0] is not quads[own][0]
+            and float(np.linalg.norm(np.asarray(quads[k][0].base_enu_m) - cam)) < d_own)]
+    for k in later:
+        tr, c, d, n = quads[k]
+        den = float(ray @ n)
+        if abs(den) < 1e-9:
+            continue
+        t = float((c - cam) @ n) / den  # along the ray, 1 at the target
+        if t <= 0 or (own is None and t >= 1.0 - NEAR_TARGET_M / dist):
+            continue  # behind the camera; on the ground: at or under the ground point
+        x = cam + t * ray
+        off = x - c
+        if crown_opaque(tr, np.array([[float(off @ d)]]), np.array([[float(off[2])]]))[0, 0]:
+            return True
+    return False
+
+
 def photos_seeing(targets_enu: np.ndarray, photos: list[dict], camera: dict,
-                  surface: np.ndarray, normals: np.ndarray | None = None) -> np.ndarray:
+                  surface: np.ndarray, normals: np.ndarray | None = None,
+                  world=None) -> np.ndarray:
     """How many of the true photos see each target point: in front of the camera,
     inside the image (with its distortion), and no true surface sample within
     OCCLUDER_M of the ray before the last NEAR_TARGET_M (trees, roofs, the ground in
     between; the wires, a few cm thick, are left out). With ``normals`` (per surface
     sample, from ``true_surface_normals``; the target's is its nearest sample's), the
-    target's surface must also show MIN_SEEN_PX of the cell's width in the photo."""
+    target's surface must also show MIN_SEEN_PX of the cell's width in the photo. With
+    ``world``, what the renderer paints over the target is not seen either
+    (``_painted_over``: its draw order, not depth, decides what a photo shows)."""
     import cv2
     from scipy.spatial import cKDTree
 
@@ -174,6 +232,11 @@ def photos_seeing(targets_enu: np.ndarray, photos: list[dict], camera: dict,
     if normals is not None and ok_t.any():
         t_normal[ok_t] = normals[tree.query(targets_enu[ok_t])[1]]
     focal_px = float(K[0, 0])
+    quads = _crown_quads(world) if world is not None else []
+    if quads:
+        q_tree = cKDTree(np.array([q[1][:2] for q in quads]))
+        q_reach = max(q[0].crown_radius_m for q in quads) + 0.5
+        own = {}
     for ph in photos:
         R = quat_to_matrix(ph["q_enu_camera_xyzw"])  # camera -> enu
         c = np.asarray(ph["position_enu_m"], float)
@@ -192,14 +255,28 @@ def photos_seeing(targets_enu: np.ndarray, photos: list[dict], camera: dict,
                 facing = abs(float(np.dot(t_normal[k], (t - c) / d)))
                 if facing * 2 * CELL_RADIUS_M * focal_px / d < MIN_SEEN_PX:
                     continue
-            s = np.arange(0.0, d - NEAR_TARGET_M, RAY_STEP_M)
-            ray = c + np.outer(s / d, t - c)
-            dist, j = tree.query(ray, distance_upper_bound=OCCLUDER_M)
-            near = np.isfinite(dist)
-            # a surface the ray passes through or under (its nearest sample not below the
-            # ray): a grazing ray over a roof or the ground passes over their samples
-            if not np.any(surface[j[near], 2] >= ray[near, 2]):
-                count[k] += 1
+            if quads and k not in own:
+                own[k] = _on_quad(t, quads, q_tree.query_ball_point(t[:2], q_reach))
+            if not quads or own[k] is None:  # the ground, a roof: hidden by what is before
+                s = np.arange(0.0, d - NEAR_TARGET_M, RAY_STEP_M)
+                ray = c + np.outer(s / d, t - c)
+                dist, j = tree.query(ray, distance_upper_bound=OCCLUDER_M)
+                near = np.isfinite(dist)
+                # a surface the ray passes through or under (its nearest sample not below
+                # the ray): a grazing ray over a roof or the ground passes over its samples
+                if np.any(surface[j[near], 2] >= ray[near, 2]):
+                    continue
+            if quads:
+                # a crown, as the renderer paints it: hidden only by the crowns drawn
+                # after it (nothing drawn before it, the ray-cast ground included, covers
+                # it), which the ray meets anywhere up to a crown's reach past the target
+                s2 = np.arange(0.0, d + q_reach, 1.0)
+                pts2 = c[:2] + np.outer(s2 / d, (t - c)[:2])
+                cand = sorted({i for lst in q_tree.query_ball_point(pts2, q_reach)
+                               for i in lst})
+                if _painted_over(c, t, own[k], quads, cand):
+                    continue
+            count[k] += 1
     return count
 
 

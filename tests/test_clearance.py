@@ -308,3 +308,50 @@ def test_what_a_seen_object_hides_behind_it_counts_as_possibly_under_the_wire(re
     far = np.abs(reach.points_enu[:, 1]) > 6.0  # beyond the crown's ends: ground only
     assert not reach.hidden[far].any()
     assert np.allclose(reach.possible_m[far], reach.vertical_m[far])
+
+
+def test_truth_sees_a_crown_as_the_renderer_paints_it() -> None:
+    """sim/render.py paints a tree's second crown quad over its first whatever their
+    depths, and a crown over the ground behind or before it; the truth's visibility
+    (photos_seeing with the world) must say what the photo shows, not what depth would:
+    a camera looking at a tree from the side of its first quad's face sees that quad's
+    near half only where the second quad does not cover it."""
+    from types import SimpleNamespace
+
+    from capture.rotations import matrix_to_quat
+    from sim.truth_surface import crown_opaque, photos_seeing
+    from sim.world import Tree
+
+    size = 64
+    yy, xx = np.mgrid[:size, :size]
+    alpha = ((np.hypot(xx - size / 2 + 0.5, yy - size / 2 + 0.5) <= size / 2) * 255)
+    texture = np.dstack([np.full((size, size, 3), 90), alpha]).astype(np.uint8)
+    # quad 0 runs east-west (yaw 0), quad 1 north-south; the crown's centre at 6 m
+    tree = Tree(np.zeros(3), 8.0, 2.0, texture, 0.0)
+    world = SimpleNamespace(trees=[tree])
+    # the camera 20 m south, 45 deg west of the quad 0's normal, level, looking at the crown
+    cam = np.array([-14.0, -14.0, 6.0])
+    fwd = -cam * [1, 1, 0] / np.linalg.norm(cam[:2])
+    right = np.cross(fwd, [0, 0, 1.0])
+    R = np.column_stack([right, [0, 0, -1.0], fwd])  # camera -> enu (x right, y down)
+    photo = {"q_enu_camera_xyzw": matrix_to_quat(R).tolist(), "position_enu_m": cam.tolist()}
+    camera = {"K": [500.0, 0, 320, 0, 500.0, 240, 0, 0, 1], "D": [0.0] * 5, "width": 640,
+              "height": 480}
+    c = np.array([0.0, 0.0, 6.0])
+    u, v = np.meshgrid(np.arange(-2.0, 2.0, 0.2), np.arange(-2.0, 2.0, 0.2))
+    solid = crown_opaque(tree, u, v)
+    samples = np.vstack([c + np.column_stack([u[solid], 0 * u[solid], v[solid]]),
+                         c + np.column_stack([0 * u[solid], u[solid], v[solid]])])
+    # quad 0 (along x): its half x < 0 lies nearer the camera, in front of quad 1 (along
+    # y), but quad 1, drawn after it, covers it in the photo; its half x > 0 lies behind
+    # quad 1. Quad 1, drawn last, shows where it is in front (y < 0) and where quad 0 is
+    # in front of it (y > 0)
+    near_half = c + [[-1.0, 0, 0.5], [-0.6, 0, -0.8]]
+    far_half = c + [[1.0, 0, 0.5], [0.6, 0, -0.8]]
+    on_quad1 = c + [[0, -1.0, 0.5], [0, 1.0, -0.5]]
+    # the ground behind the crown, its ray through the crown's centre 4.1 m up (not
+    # within the 0.15 m of a sample that the samples' own test needs), and beside it
+    ground = np.array([[30.0, 30.0, 0.0], [30.0, 20.0, 0.0]])
+    pts = np.vstack([near_half, far_half, on_quad1, ground])
+    assert photos_seeing(pts, [photo], camera, samples, None, world=world).tolist() == [
+        0, 0, 0, 0, 1, 1, 0, 1]

@@ -23,15 +23,15 @@ def forest(tmp_path_factory):
     reconstruction replaced by the truth: true cameras, the true wires seen in the
     photos, and for the disparity bounds (what SfM gives process) 3000 samples of the
     true surface under the line."""
-    rec, truth, surface, normals = true_reconstruction(
+    rec, truth, world, surface, normals = true_reconstruction(
         cap_megapixels(random_scene(22), 1.0), tmp_path_factory.mktemp("dense"))
-    return rec, truth, (surface, normals), dense_surface(rec)
+    return rec, truth, (world, surface, normals), dense_surface(rec)
 
 
 def _errors(forest):
     """Per wire metre: our clearance minus the truth's (the same true wire, over the dense
     surface and over the true surface), seen by >= 2 true photos, the cell's coverage."""
-    rec, truth, (surface, normals), ds = forest
+    rec, truth, (world, surface, normals), ds = forest
     err, seen2, cover = [], [], []
     for w in rec.wires:
         wc = wire_clearance(0, w, Surface("dense", ds.points_enu, photos=ds.photos,
@@ -40,7 +40,7 @@ def _errors(forest):
         tops = true_tops(wc.points_enu, wc.points_enu, surface)
         err.append(wc.vertical_m - true)
         seen2.append(photos_seeing(tops, truth["photos"], truth["camera"], surface,
-                                   normals) >= 2)
+                                   normals, world=world) >= 2)
         cover.append(wc.cell_coverage)
     e, s2, cov = np.concatenate(err), np.concatenate(seen2), np.concatenate(cover)
     measured = np.isfinite(e) & s2

@@ -80,12 +80,13 @@ SFM_SAMPLES = 3000  # true surface points standing in for the SfM points (their 
 
 
 def true_reconstruction(scene, out: Path):
-    """(rec, truth, surface, normals): the scene flown and rendered into ``out``
+    """(rec, truth, world, surface, normals): the scene flown and rendered into ``out``
     (flight.mcap, truth.json), its reconstruction replaced by the truth: the true
     cameras, the true wires the photos see (2 % to 98 % of their span), and, where
     ``process`` has its SfM points (the dense surface's corridor and disparity bounds),
     SFM_SAMPLES samples of the true surface under the line; ``surface``, ``normals``:
-    that true surface (sim.truth_surface.true_surface_normals) 8 m around the wires.
+    that true surface (sim.truth_surface.true_surface_normals) 8 m around the wires;
+    ``world``: the scene's sim World (what truth_surface.photos_seeing paints).
     What the dense surface measures on it is its own error, apart from SfM's and the
     wire fit's."""
     from capture.rotations import quat_to_matrix
@@ -115,4 +116,4 @@ def true_reconstruction(scene, out: Path):
                           problem=SimpleNamespace(seqs=seqs,
                                                   cam_index={s: i for i, s in enumerate(seqs)}),
                           wires=wires, sfm_points=sfm, log_path=str(log))
-    return rec, truth, surface, normals
+    return rec, truth, world, surface, normals
