@@ -1,0 +1,175 @@
+"""A track that runs over several spans of one straight line, cut at its supports.
+
+The conductors of consecutive spans of a straight line lie in the same vertical plane,
+so the association (which sorts curves by the plane they lie in) joins them into one
+track; but each span hangs in its own catenary, and one catenary cannot fit the whole:
+the per-track fit then runs off (the built-in corridor at 30 photos: 11 of its 16
+visible span-wires were lost at the non-parallel check as tracks "under the ground"
+or fitting no catenary, each holding 3-4 spans; the association's plane offsets were
+right within 0.3 m).
+
+A hanging wire is convex everywhere (z'' > 0); only a support bends it the other way.
+So a track is cut where its height profile on its plane has a *concave* kink: the
+best two-parabola split of the profile beats one parabola by far, and the left
+parabola's slope at the cut exceeds the right one's by more than 3 sigma of that
+difference (from the fits' own covariances). A parabola stands in for the catenary
+(sag 1-12 m on spans of 60-450 m: the two differ by far less than the pixel noise over
+one span). The profile is every ray of the track cast onto the track's plane from
+the starting cameras; residuals are in pixels (metres times focal / range), robust by
+a truncation at the wire-residual limit of the checks that follow.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from .problem import Curve, Problem, Track
+
+# the cut is looked for in a window this wide on either side (m): the shortest span of
+# the family and of the issue's lines is 60 m, so a window never holds two supports
+HALF_WINDOW_M = 30.0
+STEP_M = 2.0  # candidate cuts this far apart along the line
+MIN_POINTS = 20  # on each side of a cut: a parabola and its slope from fewer is noise
+MIN_PIECE_PHOTOS = 2  # each piece seen in two photos at least (the checks ask for more)
+GAIN = 0.5  # two parabolas' robust cost at most this share of one's across the cut
+KINK_SIGMAS = 3.0  # the concave kink's significance
+# and its size at least (rad): a support turns the wire by about 8 sag / span (both
+# sides' end slopes); the family's flattest span (1 m of sag over 450 m) gives 0.018,
+# half of it here
+MIN_KINK_RAD = 0.009
+
+
+def split_at_supports(problem: Problem, track: Track, max_residual_px: float
+                      ) -> list[Track]:
+    """``track`` cut into the spans it runs over (itself alone when it shows one)."""
+    prof = _profile(problem, track)
+    if prof is None:
+        return [track]
+    cuts = sorted(_cuts(*prof, max_residual_px))
+    if not cuts:
+        return [track]
+    s_all, _, _, owner = prof
+    pieces = []
+    edges = [-np.inf, *cuts, np.inf]
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        curves = []
+        for ci, c in enumerate(track.curves):
+            s = s_all[owner == ci]
+            keep = (s >= lo) & (s < hi)
+            if keep.sum() >= 2:
+                curves.append(Curve(c.seq, c.wire2d_id, c.px[keep], c.rays[keep]))
+        piece = replace(track, curves=curves)
+        if curves and piece.photos >= MIN_PIECE_PHOTOS:
+            pieces.append(piece)
+    return pieces or [track]
+
+
+def _profile(problem: Problem, track: Track):
+    """(along-line m, height m, pixels per metre, curve index) of every ray of the track
+    on its plane (normal ``phi0``, the track's offset), from the starting cameras."""
+    phi = problem.phi0
+    n = np.array([np.cos(phi), np.sin(phi), 0.0])
+    along = np.array([-np.sin(phi), np.cos(phi), 0.0])
+    offset = float(np.asarray(problem.offsets0)[track.plane])
+    focal = float(problem.camera.K[0, 0])
+    index = {s: i for i, s in enumerate(problem.seqs)}
+    S, Z, W, O = [], [], [], []
+    for ci, c in enumerate(track.curves):
+        pose = problem.poses0[index[c.seq]]
+        d = c.rays @ pose.R_enu_camera.T
+        dn = d @ n
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam = (offset - n @ pose.position_enu_m) / dn
+        p = pose.position_enu_m + lam[:, None] * d
+        rng = lam * np.linalg.norm(d, axis=1)
+        ok = np.isfinite(lam) & (lam > 0)
+        # a point whose ray runs along the plane is not placed on it: left where it is
+        s = np.where(ok, p @ along, np.nan)
+        S.append(s)
+        Z.append(np.where(ok, p[:, 2], np.nan))
+        W.append(np.where(ok, focal / np.maximum(rng, 1e-9), np.nan))
+        O.append(np.full(len(s), ci))
+    s, z, w, o = (np.concatenate(v) for v in (S, Z, W, O))
+    if np.isfinite(s).sum() < 2 * MIN_POINTS:
+        return None
+    return s, z, w, o
+
+
+def _fit(s: np.ndarray, z: np.ndarray, w: np.ndarray, limit_px: float):
+    """A parabola z(s), robust: fitted twice, the second time without the points off
+    the first by more than ``limit_px``. (coefficients, covariance, truncated cost)."""
+    keep = np.ones(len(s), bool)
+    coef = cov = None
+    for _ in range(2):
+        if keep.sum() < MIN_POINTS:
+            return None
+        try:
+            coef, cov = np.polyfit(s[keep], z[keep], 2, w=w[keep], cov="unscaled")
+        except (np.linalg.LinAlgError, ValueError):
+            return None
+        r_px = np.abs(z - np.polyval(coef, s)) * w
+        keep = r_px <= limit_px
+    sigma2 = max(float(np.mean(np.minimum(r_px, limit_px)[keep] ** 2)) if keep.any() else
+                 0.0, 0.25)  # px^2: the covariance scaled by the leftover (>= 0.5 px)
+    cost = float(np.sum(np.minimum(r_px, limit_px) ** 2))
+    return coef, cov * sigma2, cost
+
+
+def _kinked(s: np.ndarray, z: np.ndarray, w: np.ndarray, curve: np.ndarray, q: float,
+            limit_px: float):
+    """Two parabolas meeting at ``q`` (a wire is continuous over its support), robust as
+    :func:`_fit`: (slope left - slope right at q, its sigma, truncated cost). The points
+    of one curve share its photo's pose error, so the sigma counts curves, not points:
+    the covariance is scaled by points per curve."""
+    left = s < q
+    d = s - q
+    A = np.zeros((len(s), 5))
+    A[left, 0], A[left, 1] = d[left] ** 2, d[left]
+    A[~left, 2], A[~left, 3] = d[~left] ** 2, d[~left]
+    A[:, 4] = 1.0
+    keep = np.ones(len(s), bool)
+    for _ in range(2):
+        if (keep & left).sum() < MIN_POINTS or (keep & ~left).sum() < MIN_POINTS:
+            return None
+        Aw = A[keep] * w[keep, None]
+        try:
+            x, *_ = np.linalg.lstsq(Aw, z[keep] * w[keep], rcond=None)
+            cov = np.linalg.inv(Aw.T @ Aw)
+        except np.linalg.LinAlgError:
+            return None
+        r_px = np.abs(z - A @ x) * w
+        keep = r_px <= limit_px
+    sigma2 = max(float(np.mean(r_px[keep] ** 2)) if keep.any() else 0.0, 0.25)
+    per_curve = keep.sum() / max(len(np.unique(curve[keep])), 1)
+    g = np.array([0.0, 1.0, 0.0, -1.0, 0.0])
+    sigma = float(np.sqrt(g @ cov @ g * sigma2 * per_curve))
+    return float(x[1] - x[3]), sigma, float(np.sum(np.minimum(r_px, limit_px) ** 2))
+
+
+def _cuts(s: np.ndarray, z: np.ndarray, w: np.ndarray, curve: np.ndarray, limit_px: float
+          ) -> list[float]:
+    """The along-line positions of the supports: every candidate where two parabolas
+    meeting there (each over HALF_WINDOW_M) fit far better than one and make a concave
+    kink, the best first, none within HALF_WINDOW_M of a better one."""
+    ok = np.isfinite(s) & np.isfinite(z) & np.isfinite(w)
+    order = np.argsort(s[ok])
+    s, z, w, curve = (v[ok][order] for v in (s, z, w, curve))
+    found = []  # (two's cost / one's, position)
+    for q in np.arange(s[0] + STEP_M, s[-1] - STEP_M, STEP_M):
+        lo, mid, hi = np.searchsorted(s, [q - HALF_WINDOW_M, q, q + HALF_WINDOW_M])
+        if mid - lo < MIN_POINTS or hi - mid < MIN_POINTS:
+            continue
+        one = _fit(s[lo:hi], z[lo:hi], w[lo:hi], limit_px)
+        two = _kinked(s[lo:hi], z[lo:hi], w[lo:hi], curve[lo:hi], q, limit_px)
+        if one is None or two is None or two[2] > GAIN * one[2]:
+            continue
+        kink, sigma, cost = two
+        if kink > max(KINK_SIGMAS * sigma, MIN_KINK_RAD):  # convex or flat: no support
+            found.append((cost / max(one[2], 1e-9), float(q)))
+    cuts: list[float] = []
+    for _, q in sorted(found):
+        if all(abs(q - c) > HALF_WINDOW_M for c in cuts):
+            cuts.append(q)
+    return cuts
