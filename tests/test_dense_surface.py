@@ -54,10 +54,10 @@ def _errors(forest):
 
 @pytest.mark.slow
 def test_stereo_with_the_true_cameras_against_the_true_surface(forest) -> None:
-    """Measured at 1 MP: 1609 of 2053 seen metres (was 738: the padded, to-infinity
-    search; 1613 matching the whole rectified image, not only the corridor's bands),
-    error p50 0.088 m, p95 2.84 m (crown tops missed), 1.3 % of the metres with a surface
-    made up > 1 m over the truth."""
+    """Measured at 1 MP: 1511 of 1977 seen metres (the truth as the renderer draws it:
+    crowns' ragged rims, what it paints over; 1609 of 2053 before), error p50 0.087 m,
+    p95 1.80 m (2.84 before; crown tops missed), 1.9 % of the metres with a surface made
+    up > 1 m over the truth (1.3 % against the old truth; the bound below, 2 %, is close)."""
     _, _, _, ds = forest
     assert ds.pairs_used >= 4 and len(ds.points_enu) > 1000
     assert np.all(ds.photos >= 3)  # kept where two pairs agree: three photos at least
@@ -74,7 +74,8 @@ def test_stereo_with_the_true_cameras_against_the_true_surface(forest) -> None:
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="issue 15's 0.3 m p95 over vegetation is not met: "
-                   "stereo loses a crown's top against the ground behind it (p95 2.84 m)")
+                   "stereo misses crown tops (p95 1.80 m; pairs chosen on the ground, "
+                   "one pair's find dropped by the two-pair check, silhouettes)")
 def test_clearance_p95_within_0_3_m_where_seen_by_two_photos(forest) -> None:
     e, _, _, measured = _errors(forest)
     assert np.percentile(np.abs(e[measured]), 95) <= 0.3
