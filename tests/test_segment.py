@@ -295,6 +295,6 @@ def test_border_ends_counts_the_ends_at_the_frame() -> None:
     img[599:602, 0:600] -= 60  # from the left edge
     gray = np.clip(img, 0, 255).astype(np.uint8)
     found = segment_ridge(gray, RidgeConfig(min_confidence=0.0, classify=False)).wires
-    ends = {int(round(float(np.median(wi.points_px[:, 1])))): wi.extra["border_ends"]
+    ends = {round(float(np.median(wi.points_px[:, 1]))): wi.extra["border_ends"]
             for wi in found}
     assert ends.get(100) == 1.0 and ends.get(400) == 0.0 and ends.get(600) == 0.5, ends
