@@ -20,6 +20,9 @@ wires over the stretch the photos see, 3000 samples of the true surface as the S
 points), as tests/test_dense_surface.py's fixture: the dense surface's own error, apart
 from what SfM and the wire fit add. The dense stage's wall and CPU seconds are printed
 (``dense_seconds``, ``dense_cpu_seconds``).
+
+With the dense surface, ``error_causes_metres`` breaks the metres off by more than
+0.3 m down by cause (``error_causes``).
 """
 
 from __future__ import annotations
@@ -98,7 +101,7 @@ def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = Fals
         from process.dense_surface import dense_surface
 
         t_dense, cpu_dense = time.monotonic(), time.process_time()
-        ds = dense_surface(rec)
+        ds = dense_surface(rec, keep_pairs=True)
         cpu_dense = time.process_time() - cpu_dense
         sfm = Surface("dense stereo", ds.points_enu, photos=ds.photos, sigma_m=ds.sigma_m,
                       behind_enu_m=ds.behind_enu_m)
@@ -129,10 +132,11 @@ def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = Fals
         true = true_clearance(here, tpts, surface)
         ours_over_true = true_clearance(here, here, surface)  # our wire, the true surface
         tops = true_tops(here, tpts, surface)
-        seen_by = photos_seeing(tops, truth["photos"], truth["camera"], surface, normals,
-                                world=world)
+        seen_photo = photos_seeing(tops, truth["photos"], truth["camera"], surface, normals,
+                                   world=world, per_photo=True)
+        seen_by = seen_photo.sum(axis=1)
         wire_dz = here[:, 2] - tpts[cKDTree(tpts[:, :2]).query(here[:, :2])[1], 2]
-        rows.append((wc, true, ours_over_true, seen_by, wire_dz))
+        rows.append((wc, true, ours_over_true, seen_by, wire_dz, tops, seen_photo))
     out = {"scene": scene.name, "surface": sfm.name, "wires": len(rec.wires),
            "true_wires": len(truth["wires"]), "threshold_m": thr,
            "frame_shift_m": np.round(shift, 2).tolist()}
@@ -157,6 +161,9 @@ def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = Fals
         return {"p50": round(float(np.percentile(e, 50)), 3),
                 "p95": round(float(np.percentile(e, 95)), 3), "max": round(float(e.max()), 3)}
 
+    if dense:
+        dense_note["error_causes_metres"] = error_causes(
+            rows, ds, truth, world, shift, m & (np.abs(v - true) > ERROR_M))
     maybe = np.concatenate([r[0].possible_m for r in rows])  # a seen object's reach
     flag = np.isfinite(v) & ((v - sg < thr) | (np.nan_to_num(maybe, nan=np.inf) < thr))
     return {**out, "metres": len(v), "seen_by_2_photos": int(seen2.sum()),
@@ -174,6 +181,71 @@ def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = Fals
             "flagged_of_them": int(np.sum(seen2 & (true < thr) & flag)),
             "true_violation_metres_all": int(np.sum(true < thr)),
             "flags_1m_above": int(np.sum((true > thr + 1.0) & flag)), **dense_note}
+
+
+ERROR_M = 0.3  # the issue's p95 bound: the metres over it are broken down by cause
+ON_WIRE_M = 2.0  # our top this close to a true wire: the wire's own stereo points
+# our top this close (horizontally) to a pylon's axis: the support (a lattice tower's
+# base is 0.08 x 40 m + 1 m = 4.2 m across at 40 m, sim/render.py)
+AT_SUPPORT_M = 6.0
+NEAR_TOP_M = 0.5  # a pair's point this close to the true top found it (CHECK_VOXEL_M)
+
+
+def error_causes(rows, ds, truth: dict, world, shift: np.ndarray, over: np.ndarray
+                 ) -> dict[str, int]:
+    """Why each metre of ``over`` (the seen, measured metres off by more than ERROR_M)
+    is off: our surface above the true one (on a wire, at a support, or stereo's own), or
+    the true top missed: seen (both photos) by fewer than two of the chosen pairs, found by
+    one pair only (the two-pair check drops it), by two or more and lost after (cells,
+    wire exclusion, surface filter), stereo points under it lower (a silhouette's top) or
+    none near it (a hole)."""
+    from process.clearance import CELL_RADIUS_M as R
+
+    index = {p["seq"]: i for i, p in enumerate(truth["photos"])}
+    pairs = [(pp.seqs, cKDTree(pp.points_enu + shift)) for pp in ds.per_pair
+             if len(pp.points_enu)]
+    ours = ds.points_enu + shift
+    ours_xy = cKDTree(ours[:, :2]) if len(ours) else None
+    wires = cKDTree(np.vstack([np.asarray(t["points_enu_m"], float) for t in truth["wires"]]))
+    pylons = np.array([p.base_enu_m[:2] for p in world.pylons]).reshape(-1, 2)
+    out: dict[str, int] = {}
+    k = 0
+    for wc, true, _, _, _, tops, seen_photo in rows:
+        here = wc.points_enu + shift
+        for i in range(len(true)):
+            if not over[k + i]:
+                continue
+            e = wc.vertical_m[i] - true[i]
+            if e < 0:  # our surface above the truth: what is our top?
+                cell = ours[ours_xy.query_ball_point(here[i, :2], R)]
+                q = cell[cell[:, 2] < here[i, 2]]
+                q = q[np.argmax(q[:, 2])] if len(q) else here[i]
+                if wires.query(q)[0] < ON_WIRE_M:
+                    c = "surface above the truth: a wire"
+                elif len(pylons) and np.min(np.linalg.norm(pylons - q[:2], axis=1)) < AT_SUPPORT_M:
+                    c = "surface above the truth: a support"
+                else:
+                    c = "surface above the truth: stereo"
+            else:
+                top = tops[i]
+                see = sum(1 for s, _ in pairs if seen_photo[i, index[s[0]]]
+                          and seen_photo[i, index[s[1]]])
+                found = sum(1 for _, t in pairs
+                            if np.isfinite(t.query(top, distance_upper_bound=NEAR_TOP_M)[0]))
+                near = ours[ours_xy.query_ball_point(top[:2], NEAR_TOP_M)]
+                if see < 2:
+                    c = "top missed: seen by < 2 chosen pairs"
+                elif found == 1:
+                    c = "top missed: found by 1 pair (two-pair check)"
+                elif found >= 2:
+                    c = "top missed: found by 2+ pairs, lost after"
+                elif len(near):
+                    c = "top missed: stereo lower there (silhouette)"
+                else:
+                    c = "top missed: stereo hole"
+            out[c] = out.get(c, 0) + 1
+        k += len(true)
+    return dict(sorted(out.items()))
 
 
 def main() -> int:

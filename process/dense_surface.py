@@ -120,6 +120,9 @@ class DenseSurface:
     # (N, 3) horizontal, away from the camera: how far the object seen at each point may
     # reach behind it unseen (hidden_depth_m)
     behind_enu_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    # with dense_surface(keep_pairs=True): every matched pair's own points, before the
+    # two-pair check (what bench/clearance.py --causes looks for a missed top in)
+    per_pair: list[PairPoints] = field(default_factory=list)
 
 
 def _voxel(points: np.ndarray, size: float) -> np.ndarray:
@@ -749,7 +752,7 @@ def cameras_disparity_px(rec, scale: float) -> float:
     return math.sqrt(2.0) * float(eps) * scale if eps is not None and np.isfinite(eps) else 0.0
 
 
-def dense_surface(rec, max_pairs: int = MAX_PAIRS) -> DenseSurface:
+def dense_surface(rec, max_pairs: int = MAX_PAIRS, keep_pairs: bool = False) -> DenseSurface:
     st, prob, cam = rec.solution.state, rec.problem, rec.camera
     wires = [w.points_enu for w in rec.wires]
     seqs = sorted(prob.seqs)
@@ -771,12 +774,15 @@ def dense_surface(rec, max_pairs: int = MAX_PAIRS) -> DenseSurface:
             images[p.seq] = cv2.resize(img, size, interpolation=cv2.INTER_AREA) if (
                 img.shape[1] != size[0]) else img
     camera_px = cameras_disparity_px(rec, scale)
-    out, out_seqs, out_attrs, skipped = [], [], [], []
+    out, out_seqs, out_attrs, skipped, kept = [], [], [], [], []
     for a, b in pairs:
         got = match_pair(a, b, images, Rw, cw, K, D, size, corr, wires, camera_px)
         if isinstance(got, str):
             skipped.append(got)
             continue
+        if keep_pairs:
+            kept.append(PairPoints(got.seqs, got.points_enu, got.sigma_m, None,
+                                   got.behind_enu_m))
         out.append(got.points_enu)
         out_attrs.append(np.column_stack([got.sigma_m, got.behind_enu_m]))
         out_seqs.append(got.seqs)
@@ -791,4 +797,4 @@ def dense_surface(rec, max_pairs: int = MAX_PAIRS) -> DenseSurface:
     pts, photos, attrs = pts[keep], photos[keep], attrs[keep]
     keep = _surface_only(pts)
     return DenseSurface(pts[keep], len(out), skipped, photos[keep], out_seqs,
-                        attrs[keep, 0], attrs[keep, 1:4])
+                        attrs[keep, 0], attrs[keep, 1:4], kept)

@@ -208,7 +208,7 @@ def _painted_over(cam: np.ndarray, target: np.ndarray, own: int | None, quads: l
 
 def photos_seeing(targets_enu: np.ndarray, photos: list[dict], camera: dict,
                   surface: np.ndarray, normals: np.ndarray | None = None,
-                  world=None) -> np.ndarray:
+                  world=None, per_photo: bool = False) -> np.ndarray:
     """How many of the true photos see each target point: in front of the camera,
     inside the image (with its distortion), and no true surface sample within
     OCCLUDER_M of the ray before the last NEAR_TARGET_M (trees, roofs, the ground in
@@ -216,7 +216,8 @@ def photos_seeing(targets_enu: np.ndarray, photos: list[dict], camera: dict,
     sample, from ``true_surface_normals``; the target's is its nearest sample's), the
     target's surface must also show MIN_SEEN_PX of the cell's width in the photo. With
     ``world``, what the renderer paints over the target is not seen either
-    (``_painted_over``: its draw order, not depth, decides what a photo shows)."""
+    (``_painted_over``: its draw order, not depth, decides what a photo shows).
+    ``per_photo``: (targets, photos) bool, which photo sees which target."""
     import cv2
     from scipy.spatial import cKDTree
 
@@ -226,7 +227,7 @@ def photos_seeing(targets_enu: np.ndarray, photos: list[dict], camera: dict,
     D = np.asarray(camera["D"], float)
     w, h = camera["width"], camera["height"]
     tree = cKDTree(surface)
-    count = np.zeros(len(targets_enu), int)
+    seen = np.zeros((len(targets_enu), len(photos)), bool)
     ok_t = np.all(np.isfinite(targets_enu), axis=1)
     t_normal = np.full((len(targets_enu), 3), np.nan)
     if normals is not None and ok_t.any():
@@ -237,7 +238,7 @@ def photos_seeing(targets_enu: np.ndarray, photos: list[dict], camera: dict,
         q_tree = cKDTree(np.array([q[1][:2] for q in quads]))
         q_reach = max(q[0].crown_radius_m for q in quads) + 0.5
         own = {}
-    for ph in photos:
+    for n_ph, ph in enumerate(photos):
         R = quat_to_matrix(ph["q_enu_camera_xyzw"])  # camera -> enu
         c = np.asarray(ph["position_enu_m"], float)
         pc = (targets_enu[ok_t] - c) @ R
@@ -276,8 +277,8 @@ def photos_seeing(targets_enu: np.ndarray, photos: list[dict], camera: dict,
                                for i in lst})
                 if _painted_over(c, t, own[k], quads, cand):
                     continue
-            count[k] += 1
-    return count
+            seen[k, n_ph] = True
+    return seen if per_photo else seen.sum(axis=1)
 
 
 def similarity(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
