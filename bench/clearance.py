@@ -21,8 +21,8 @@ points), as tests/test_dense_surface.py's fixture: the dense surface's own error
 from what SfM and the wire fit add. The dense stage's wall and CPU seconds are printed
 (``dense_seconds``, ``dense_cpu_seconds``).
 
-With the dense surface, ``error_causes_metres`` breaks the metres off by more than
-0.3 m down by cause (``error_causes``).
+With the dense surface, ``error_causes_metres`` breaks the metres whose surface error
+exceeds 0.3 m down by cause (``error_causes``).
 """
 
 from __future__ import annotations
@@ -120,9 +120,12 @@ def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = Fals
     to_truth = lambda p: np.asarray(p, float) + shift
     rows = []
     for w in rec.wires:
-        mid = to_truth(w.points_enu.mean(axis=0))
-        tw = min(truth["wires"], key=lambda t: float(np.min(np.linalg.norm(
-            np.asarray(t["points_enu_m"]) - mid, axis=1))))
+        # the true wire nearest ours along its whole stretch (a bundle's sub-conductors lie
+        # 0.3-0.45 m apart: one point of ours, the middle, matched a neighbour on random-3,
+        # a wire 3.9 m off in height with the true wires themselves)
+        ours = to_truth(w.points_enu[::5])
+        tw = min(truth["wires"], key=lambda t: float(np.mean(cKDTree(
+            np.asarray(t["points_enu_m"], float)).query(ours)[0])))
         tpts = np.asarray(tw["points_enu_m"], float)
         wc = wire_clearance(0, w, sfm, thr)
         here = to_truth(wc.points_enu)
@@ -163,7 +166,7 @@ def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = Fals
 
     if dense:
         dense_note["error_causes_metres"] = error_causes(
-            rows, ds, truth, world, shift, m & (np.abs(v - true) > ERROR_M))
+            rows, ds, truth, world, shift, m & (np.abs(v - oot) > ERROR_M))
     maybe = np.concatenate([r[0].possible_m for r in rows])  # a seen object's reach
     flag = np.isfinite(v) & ((v - sg < thr) | (np.nan_to_num(maybe, nan=np.inf) < thr))
     return {**out, "metres": len(v), "seen_by_2_photos": int(seen2.sum()),
@@ -193,8 +196,8 @@ NEAR_TOP_M = 0.5  # a pair's point this close to the true top found it (CHECK_VO
 
 def error_causes(rows, ds, truth: dict, world, shift: np.ndarray, over: np.ndarray
                  ) -> dict[str, int]:
-    """Why each metre of ``over`` (the seen, measured metres off by more than ERROR_M)
-    is off: our surface above the true one (on a wire, at a support, or stereo's own), or
+    """Why each metre of ``over`` (the seen, measured metres whose surface error, our
+    clearance against our wire over the true surface, exceeds ERROR_M) is off: our surface above the true one (on a wire, at a support, or stereo's own), or
     the true top missed: seen (both photos) by fewer than two of the chosen pairs, found by
     one pair only (the two-pair check drops it), by two or more and lost after (cells,
     wire exclusion, surface filter), stereo points under it lower (a silhouette's top) or
@@ -210,12 +213,12 @@ def error_causes(rows, ds, truth: dict, world, shift: np.ndarray, over: np.ndarr
     pylons = np.array([p.base_enu_m[:2] for p in world.pylons]).reshape(-1, 2)
     out: dict[str, int] = {}
     k = 0
-    for wc, true, _, _, _, tops, seen_photo in rows:
+    for wc, _, ours_over_true, _, _, tops, seen_photo in rows:
         here = wc.points_enu + shift
-        for i in range(len(true)):
+        for i in range(len(ours_over_true)):
             if not over[k + i]:
                 continue
-            e = wc.vertical_m[i] - true[i]
+            e = wc.vertical_m[i] - ours_over_true[i]  # the surface's part of the error
             if e < 0:  # our surface above the truth: what is our top?
                 cell = ours[ours_xy.query_ball_point(here[i, :2], R)]
                 q = cell[cell[:, 2] < here[i, 2]]
@@ -244,7 +247,7 @@ def error_causes(rows, ds, truth: dict, world, shift: np.ndarray, over: np.ndarr
                 else:
                     c = "top missed: stereo hole"
             out[c] = out.get(c, 0) + 1
-        k += len(true)
+        k += len(ours_over_true)
     return dict(sorted(out.items()))
 
 
