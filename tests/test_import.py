@@ -28,7 +28,14 @@ from process.importer.to_flightlog import ImportOptions, import_photos
 
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 LUND = DATA / "opensfm-lund" / "images"
-LUND_PHOTOS = 10  # of its 29, for the process run
+# lund's photos 17-24 (consecutive): a walk down one street past a parked car and into
+# the next, where the incremental mapper starts (on all 29 it started from 20 and 23 and
+# registered 1-24). Measured with run_sfm on the imported photos (session 9, 18:09 UTC,
+# load 4-5): 8 of 8 registered, mean reprojection 0.54 px, 269 points, 22.3 s (SIFT
+# 14.4 s doubled, 28 pairs 7.1 s, mapping 0.7 s). Other subsets, same run: 19-24 6/6
+# (0.57 px, 21.8 s), 15-24 10/10 (0.65 px, 33.3 s); the mapper could not start on 01-10,
+# 13-20, 20-29 nor on every third photo 01-28.
+LUND_SFM = [f"{i:02d}.jpg" for i in range(17, 25)]
 DJI = DATA / "dji-metadata"
 TLOG = DATA / "flightlogs" / "cuav-cmac-2016-arduplane.tlog"
 ULG = DATA / "flightlogs" / "px4-pyulog-sample-events.ulg"
@@ -80,16 +87,17 @@ def test_process_on_lund_folder_ends_in_one_line_and_nonzero(tmp_path, capfd):
     """The photo folder goes through import into OUT/flight.mcap, then process; lund shows
     no power line, so the run ends with one line and a non-zero exit. (Which line depends
     on the segmentation: it said "no wire found" at first; the curve classifier since then
-    takes a few building edges, SfM could not start on these photos in that run, and the
-    priors, GPS without attitude, cannot stand in for it.)"""
+    takes a few building edges, and the priors, GPS without attitude, cannot stand in for
+    SfM where it fails, as it did on lund's photos 01-10: so these are photos it registers.)"""
     _need(LUND)
-    # 10 of its 29 photos (01-10, consecutive): the same path through import, SfM and the
-    # error; all 29 took 99 s on an idle machine and 426 s at load 9 (228 pairs matched),
-    # these 10 take 70 s at load 8 (45 pairs)
+    # 8 of its 29 photos (LUND_SFM): the same path through import, SfM and the error; all
+    # 29 took 99 s on an idle machine and 426 s at load 9 (228 pairs matched), 01-10 70 s
+    # at load 8 (45 pairs, the mapper could not start), these 8 33.5 s at load 4 (28 pairs,
+    # 8 of 8 registered, the error "no wire was seen in two photos")
     folder = tmp_path / "lund"
     folder.mkdir()
-    for photo in sorted(LUND.glob("*.jpg"))[:LUND_PHOTOS]:
-        shutil.copy(photo, folder / photo.name)
+    for name in LUND_SFM:
+        shutil.copy(LUND / name, folder / name)
     rc = main(["process", str(folder), "-o", str(tmp_path / "out")])
     err = capfd.readouterr().err
     assert (tmp_path / "out" / "flight.mcap").exists()
@@ -101,11 +109,42 @@ def test_process_on_lund_folder_ends_in_one_line_and_nonzero(tmp_path, capfd):
     assert "RuntimeWarning" not in err, err[-2000:]  # numpy's words are not the user's
     # the report of the failed run: the SfM summary and the error in words
     report = (tmp_path / "out" / "report.html").read_text()
-    # on these 10 the mapper cannot start (measured: it could not on 01-10 nor on the odd
-    # 01-19, while 24-29 of all 29 register): the report then says so instead
-    assert re.search(rf"\d+ of {LUND_PHOTOS} photos registered|Structure from Motion "
-                     r"failed:", report), "no SfM summary in the report"
+    assert re.search(rf"\d+ of {len(LUND_SFM)} photos registered", report), \
+        "no SfM summary in the report"
     assert "no wire was seen in two photos" in report or "with an attitude" in report
+
+
+@pytest.mark.slow
+def test_sfm_registers_real_lund_photos(tmp_path):
+    """Structure from Motion on real phone photos (1024 px, EXIF GPS, no attitude) through
+    the import: most are registered, with a sub-pixel mean reprojection error, and the model
+    is geo-referenced to the photos' GPS (to their sigmas)."""
+    from process.sfm import SfmConfig, run_sfm
+
+    _need(LUND)
+    folder = tmp_path / "lund"
+    folder.mkdir()
+    for name in LUND_SFM:
+        shutil.copy(LUND / name, folder / name)
+    res = import_photos([folder], tmp_path / "lund.mcap")
+    assert res.placed == len(LUND_SFM)
+    log = FlightLog.open(tmp_path / "lund.mcap")
+    photos = list(log.iter_photos())
+    records = {p.seq: p.capture for p in photos}
+    sfm = run_sfm([(p.seq, p.data) for p in photos], log.calibration_at(photos[0].stamp_ns),
+                  records, tmp_path / "sfm", SfmConfig())
+    # bounds with margin on the 8/8 and 0.54 px measured: one photo may drop out, and a
+    # mean reprojection error over 1 px on fixed EXIF intrinsics would be a broken model
+    assert len(sfm.registered) >= len(LUND_SFM) - 1, sfm.unregistered
+    assert sfm.mean_reprojection_px < 1.0
+    assert len(sfm.points_enu) >= 100  # 269 measured
+    assert sfm.alignment is not None
+    # the registered centres, moved into enu, lie on the photos' GPS to within 3 of its
+    # sigmas (lund's GPSDOP x 1.5 m: 7.5 m on these 8)
+    for seq in sfm.registered:
+        rec = records[seq]
+        off_m = np.linalg.norm(sfm.poses[seq].position_enu_m - np.asarray(rec.position_enu_m))
+        assert off_m < 3 * rec.position_sigma_m[0], (seq, off_m)  # 1.0-5.6 m measured
 
 
 # ----------------------------------------------------------------------------- DJI (real)
