@@ -44,7 +44,7 @@ MIN_KINK_RAD = 0.009
 def split_at_supports(problem: Problem, track: Track, max_residual_px: float
                       ) -> list[Track]:
     """``track`` cut into the spans it runs over (itself alone when it shows one)."""
-    prof = _profile(problem, track)
+    prof = profile(problem, track)
     if prof is None:
         return [track]
     cuts = sorted(_cuts(*prof, max_residual_px))
@@ -63,16 +63,20 @@ def split_at_supports(problem: Problem, track: Track, max_residual_px: float
         piece = replace(track, curves=curves)
         if curves and piece.photos >= MIN_PIECE_PHOTOS:
             pieces.append(piece)
-    return pieces or [track]
+    # a cut that leaves one piece seen twice is no span found: the track stays whole
+    # (random-13: trimmed to one piece, its 3 wires were lost)
+    return pieces if len(pieces) >= 2 else [track]
 
 
-def _profile(problem: Problem, track: Track):
+def profile(problem: Problem, track: Track, offset: float | None = None):
     """(along-line m, height m, pixels per metre, curve index) of every ray of the track
-    on its plane (normal ``phi0``, the track's offset), from the starting cameras."""
+    on its plane (normal ``phi0``, ``offset`` or the track's), from the starting cameras;
+    None when fewer than 2 MIN_POINTS rays meet it."""
     phi = problem.phi0
     n = np.array([np.cos(phi), np.sin(phi), 0.0])
     along = np.array([-np.sin(phi), np.cos(phi), 0.0])
-    offset = float(np.asarray(problem.offsets0)[track.plane])
+    if offset is None:
+        offset = float(np.asarray(problem.offsets0)[track.plane])
     focal = float(problem.camera.K[0, 0])
     index = {s: i for i, s in enumerate(problem.seqs)}
     S, Z, W, O = [], [], [], []
