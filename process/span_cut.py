@@ -9,10 +9,12 @@ or fitting no catenary, each holding 3-4 spans; the association's plane offsets 
 right within 0.3 m).
 
 A hanging wire is convex everywhere (z'' > 0); only a support bends it the other way.
-So a track is cut where its height profile on its plane has a *concave* kink: the
-best two-parabola split of the profile beats one parabola by far, and the left
-parabola's slope at the cut exceeds the right one's by more than 3 sigma of that
-difference (from the fits' own covariances). A parabola stands in for the catenary
+So a track is cut where its height profile on its plane has a *concave* kink: over
++-30 m around the cut, two parabolas meeting there (a wire is continuous over its
+support) fit at half one parabola's robust cost or better, and the left one's slope at
+the cut exceeds the right one's by more than 3 sigma of that difference (the fit's
+covariance, counted per curve: a photo's points share its pose error) and by more than
+the flattest span of the family turns it. A parabola stands in for the catenary
 (sag 1-12 m on spans of 60-450 m: the two differ by far less than the pixel noise over
 one span). The profile is every ray of the track cast onto the track's plane from
 the starting cameras; residuals are in pixels (metres times focal / range), robust by
@@ -32,7 +34,7 @@ from .problem import Curve, Problem, Track
 HALF_WINDOW_M = 30.0
 STEP_M = 2.0  # candidate cuts this far apart along the line
 MIN_POINTS = 20  # on each side of a cut: a parabola and its slope from fewer is noise
-MIN_PIECE_PHOTOS = 2  # each piece seen in two photos at least (the checks ask for more)
+MIN_PIECE_PHOTOS = 3  # each piece seen in as many photos as a wire needs to be checked
 GAIN = 0.5  # two parabolas' robust cost at most this share of one's across the cut
 KINK_SIGMAS = 3.0  # the concave kink's significance
 # and its size at least (rad): a support turns the wire by about 8 sag / span (both
@@ -46,6 +48,14 @@ def split_at_supports(problem: Problem, track: Track, max_residual_px: float
     """``track`` cut into the spans it runs over (itself alone when it shows one)."""
     prof = profile(problem, track)
     if prof is None:
+        return [track]
+    # only a track that one parabola does not fit is looked at: one within half the
+    # wire-residual limit (rms, px) is one span (drone-3wire at 7 photos: a cut of its
+    # single span made its three tracks fail the checks, 3/3 -> 0/3; the corridor's
+    # multi-span tracks left 4.5-4.9 px rms)
+    ok = np.isfinite(prof[0]) & np.isfinite(prof[1]) & np.isfinite(prof[2])
+    whole = _fit(prof[0][ok], prof[1][ok], prof[2][ok], max_residual_px)
+    if whole is not None and whole[2] <= ok.sum() * (0.5 * max_residual_px) ** 2:
         return [track]
     cuts = sorted(_cuts(*prof, max_residual_px))
     if not cuts:
@@ -161,7 +171,14 @@ def _cuts(s: np.ndarray, z: np.ndarray, w: np.ndarray, curve: np.ndarray, limit_
     order = np.argsort(s[ok])
     s, z, w, curve = (v[ok][order] for v in (s, z, w, curve))
     found = []  # (two's cost / one's, position)
-    for q in np.arange(s[0] + STEP_M, s[-1] - STEP_M, STEP_M):
+    # candidates on a STEP_M grid within a window of the profile's points (a ray cast
+    # nearly along the plane lands kilometres away: no grid over the empty stretch to
+    # it); a gap shorter than the window stays covered (the detector often breaks a
+    # curve at the support itself)
+    k = int(HALF_WINDOW_M / STEP_M)
+    cells = np.unique(np.round(s / STEP_M).astype(np.int64))
+    grid = np.unique((cells[:, None] + np.arange(-k, k + 1)[None]).ravel()) * STEP_M
+    for q in grid[(grid > s[0]) & (grid < s[-1])]:
         lo, mid, hi = np.searchsorted(s, [q - HALF_WINDOW_M, q, q + HALF_WINDOW_M])
         if mid - lo < MIN_POINTS or hi - mid < MIN_POINTS:
             continue
