@@ -75,7 +75,9 @@ def pytest_runs(rest: list[str]) -> list[list[str]]:
     one per core (tests/conftest.py keeps each file on one worker), then the real-time
     tests (MAVLink at flight speed, millisecond timing) alone in one process. A selection
     of the user's own (-n, -m, -k, paths) is one plain run."""
-    own = any(a.startswith(("-n", "-m", "-k")) or not a.startswith("-") for a in rest)
+    # a path of tests (not the value of an option such as "--durations 0")
+    own = any(a.startswith(("-n", "-m", "-k")) or (ROOT / a.split("::")[0]).exists()
+              for a in rest if a)
     if own:
         return [rest]
     return [["-n", "auto", "--dist", "loadgroup", "-m", "not realtime", *rest],

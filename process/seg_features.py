@@ -43,7 +43,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .wires2d import Wire2D, normals_of, point_polarity
+from .wires2d import Wire2D, border_ends, normals_of, point_polarity
 
 MEASURED = ("length_frac", "span_frac", "coverage", "rms_rel", "sag_frac", "snr", "contrast",
            "step_ratio", "steady", "width_rel", "width_growth", "sat_excess", "brightness",
@@ -180,13 +180,5 @@ def curve_features(gray: np.ndarray, color: np.ndarray | None, wire: Wire2D,
         # as the detector found the curve (segment_ridge._to_wire: within its ridge kernel's
         # reach); a curve made by hand: within 0.005 x the diagonal, that reach (3 x 2.6 px)
         # at the detector's 1600 px working size
-        "border_ends": float(extra.get("border_ends", _border_ends(pts, w, h, 0.005 * diag))),
+        "border_ends": float(extra.get("border_ends", border_ends(pts, w, h, 0.005 * diag))),
     }
-
-
-def _border_ends(pts: np.ndarray, w: int, h: int, near_px: float) -> float:
-    """The fraction of a polyline's two ends within ``near_px`` of the frame's border."""
-    ends = pts[[0, -1]]
-    edge = np.minimum(np.minimum(ends[:, 0], w - 1 - ends[:, 0]),
-                      np.minimum(ends[:, 1], h - 1 - ends[:, 1]))
-    return float(np.mean(edge <= near_px))

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .wires2d import Wire2D, Wires2D, normals_of, point_polarity
+from .wires2d import Wire2D, Wires2D, border_ends, normals_of, point_polarity
 
 CANDIDATES_PER_WIRE = 2  # the classifier sees up to twice as many curves as are reported
 
@@ -416,10 +416,7 @@ def _to_wire(curve: dict, diag: float, thr: float, cfg: RidgeConfig, shape: tupl
     # how many of its two ends lie where the frame cuts the ridge kernel (3 x its widest
     # sigma from the border, as _reach_px): a cable crosses the frame or ends at its
     # support; a painted dash or a kerb's end lies inside the frame
-    near = 3.0 * max(cfg.sigmas_px)
-    edge = np.minimum(np.minimum(pts[[0, -1], 0], w - 1 - pts[[0, -1], 0]),
-                      np.minimum(pts[[0, -1], 1], h - 1 - pts[[0, -1], 1]))
-    extra["border_ends"] = float(np.mean(edge <= near))
+    extra["border_ends"] = border_ends(pts, w, h, 3.0 * max(cfg.sigmas_px))
     contrast = float(np.median(strength) / max(thr, 1e-9))
     conf = float(np.clip(coverage, 0, 1) * min(1.0, extent / (0.5 * diag)) *
                  (1 - np.exp(-contrast / 2)) * np.exp(-rms / 2))

@@ -23,11 +23,12 @@ a truncation at the wire-residual limit of the checks that follow.
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import replace
 
 import numpy as np
 
-from .problem import Curve, Problem, Track
+from .problem import Curve, Problem, Track, cast, initial_state
 
 # the cut is looked for in a window this wide on either side (m): the shortest span of
 # the family and of the issue's lines is 60 m, so a window never holds two supports
@@ -35,7 +36,10 @@ HALF_WINDOW_M = 30.0
 STEP_M = 2.0  # candidate cuts this far apart along the line
 MIN_POINTS = 20  # on each side of a cut: a parabola and its slope from fewer is noise
 MIN_PIECE_PHOTOS = 3  # each piece seen in as many photos as a wire needs to be checked
-GAIN = 0.5  # two parabolas' robust cost at most this share of one's across the cut
+# two parabolas' robust cost at most this share of one's across the cut: on the built-in
+# corridor at 30 photos (a tuning scene) the cuts at its true supports scored 0.05-0.20,
+# the spurious ones (clutter, a photo's offset) 0.40-0.75
+GAIN = 0.5
 KINK_SIGMAS = 3.0  # the concave kink's significance
 # and its size at least (rad): a support turns the wire by about 8 sag / span (both
 # sides' end slopes); the family's flattest span (1 m of sag over 450 m) gives 0.018,
@@ -53,22 +57,22 @@ def split_at_supports(problem: Problem, track: Track, max_residual_px: float
     # wire-residual limit (rms, px) is one span (drone-3wire at 7 photos: a cut of its
     # single span made its three tracks fail the checks, 3/3 -> 0/3; the corridor's
     # multi-span tracks left 4.5-4.9 px rms)
-    ok = np.isfinite(prof[0]) & np.isfinite(prof[1]) & np.isfinite(prof[2])
-    whole = _fit(prof[0][ok], prof[1][ok], prof[2][ok], max_residual_px)
-    if whole is not None and whole[2] <= ok.sum() * (0.5 * max_residual_px) ** 2:
+    s_all, z, w, owner, ray = prof
+    whole = _fit(s_all, z, w, max_residual_px)
+    if whole is not None and whole[2] <= len(s_all) * (0.5 * max_residual_px) ** 2:
         return [track]
-    cuts = sorted(_cuts(*prof, max_residual_px))
+    cuts = sorted(_cuts(s_all, z, w, owner, max_residual_px))
     if not cuts:
         return [track]
-    s_all, _, _, owner = prof
     pieces = []
     edges = [-np.inf, *cuts, np.inf]
-    for lo, hi in zip(edges[:-1], edges[1:]):
+    for lo, hi in itertools.pairwise(edges):
         curves = []
         for ci, c in enumerate(track.curves):
-            s = s_all[owner == ci]
-            keep = (s >= lo) & (s < hi)
-            if keep.sum() >= 2:
+            mine = owner == ci
+            inside = (s_all[mine] >= lo) & (s_all[mine] < hi)
+            keep = ray[mine][inside]
+            if len(keep) >= 2:
                 curves.append(Curve(c.seq, c.wire2d_id, c.px[keep], c.rays[keep]))
         piece = replace(track, curves=curves)
         if curves and piece.photos >= MIN_PIECE_PHOTOS:
@@ -78,37 +82,26 @@ def split_at_supports(problem: Problem, track: Track, max_residual_px: float
     return pieces if len(pieces) >= 2 else [track]
 
 
-def profile(problem: Problem, track: Track, offset: float | None = None):
+def profile(problem: Problem, track: Track):
     """(along-line m, height m, pixels per metre, curve index) of every ray of the track
-    on its plane (normal ``phi0``, ``offset`` or the track's), from the starting cameras;
-    None when fewer than 2 MIN_POINTS rays meet it."""
-    phi = problem.phi0
-    n = np.array([np.cos(phi), np.sin(phi), 0.0])
-    along = np.array([-np.sin(phi), np.cos(phi), 0.0])
-    if offset is None:
-        offset = float(np.asarray(problem.offsets0)[track.plane])
-    focal = float(problem.camera.K[0, 0])
-    index = {s: i for i, s in enumerate(problem.seqs)}
-    S, Z, W, O = [], [], [], []
+    that meets its plane, cast from the starting cameras (``problem.cast``, as the fit
+    of the wire does, with its weights: focal over the camera's distance to the plane);
+    None when fewer than 2 MIN_POINTS rays meet it. A ray that does not meet the plane is
+    in no piece of a cut."""
+    state = initial_state(problem)
+    index = problem.cam_index
+    S, Z, W, O, K = [], [], [], [], []
     for ci, c in enumerate(track.curves):
-        pose = problem.poses0[index[c.seq]]
-        d = c.rays @ pose.R_enu_camera.T
-        dn = d @ n
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lam = (offset - n @ pose.position_enu_m) / dn
-        p = pose.position_enu_m + lam[:, None] * d
-        rng = lam * np.linalg.norm(d, axis=1)
-        ok = np.isfinite(lam) & (lam > 0)
-        # a point whose ray runs along the plane is not placed on it: left where it is
-        s = np.where(ok, p @ along, np.nan)
-        S.append(s)
-        Z.append(np.where(ok, p[:, 2], np.nan))
-        W.append(np.where(ok, focal / np.maximum(rng, 1e-9), np.nan))
-        O.append(np.full(len(s), ci))
-    s, z, w, o = (np.concatenate(v) for v in (S, Z, W, O))
-    if np.isfinite(s).sum() < 2 * MIN_POINTS:
+        sz, valid, delta = cast(state, index[c.seq], c.rays, track.plane)
+        S.append(sz[valid, 0])
+        Z.append(sz[valid, 1])
+        W.append(np.full(valid.sum(), problem.camera.focal_px / max(delta, 1e-6)))
+        O.append(np.full(valid.sum(), ci))
+        K.append(np.flatnonzero(valid))
+    s, z, w, o, k = (np.concatenate(v) for v in (S, Z, W, O, K))
+    if len(s) < 2 * MIN_POINTS:
         return None
-    return s, z, w, o
+    return s, z, w, o, k
 
 
 def _fit(s: np.ndarray, z: np.ndarray, w: np.ndarray, limit_px: float):
@@ -167,9 +160,8 @@ def _cuts(s: np.ndarray, z: np.ndarray, w: np.ndarray, curve: np.ndarray, limit_
     """The along-line positions of the supports: every candidate where two parabolas
     meeting there (each over HALF_WINDOW_M) fit far better than one and make a concave
     kink, the best first, none within HALF_WINDOW_M of a better one."""
-    ok = np.isfinite(s) & np.isfinite(z) & np.isfinite(w)
-    order = np.argsort(s[ok])
-    s, z, w, curve = (v[ok][order] for v in (s, z, w, curve))
+    order = np.argsort(s)
+    s, z, w, curve = (v[order] for v in (s, z, w, curve))
     found = []  # (two's cost / one's, position)
     # candidates on a STEP_M grid within a window of the profile's points (a ray cast
     # nearly along the plane lands kilometres away: no grid over the empty stretch to

@@ -81,6 +81,15 @@ def point_polarity(wire: Wire2D, n: int | None = None) -> np.ndarray:
     return signs[idx]
 
 
+def border_ends(points_px: np.ndarray, width: int, height: int, near_px: float) -> float:
+    """The fraction of a polyline's two ends within ``near_px`` of the frame's border (a
+    cable crosses the frame or ends at its support; a painted dash ends inside it)."""
+    ends = np.asarray(points_px, float)[[0, -1]]
+    edge = np.minimum(np.minimum(ends[:, 0], width - 1 - ends[:, 0]),
+                      np.minimum(ends[:, 1], height - 1 - ends[:, 1]))
+    return float(np.mean(edge <= near_px))
+
+
 def normals_of(points: np.ndarray, smooth: int = 5) -> np.ndarray:
     """Unit normals (tangent rotated +90 deg) of an ordered polyline."""
     pts = np.asarray(points, float)

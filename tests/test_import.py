@@ -30,7 +30,7 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 LUND = DATA / "opensfm-lund" / "images"
 # lund's photos 17-24 (consecutive): a walk down one street past a parked car and into
 # the next, where the incremental mapper starts (on all 29 it started from 20 and 23 and
-# registered 1-24). Measured with run_sfm on the imported photos (session 9, 18:09 UTC,
+# registered 1-24). Measured with run_sfm on the imported photos (session 8, 18:09 UTC,
 # load 4-5): 8 of 8 registered, mean reprojection 0.54 px, 269 points, 22.3 s (SIFT
 # 14.4 s doubled, 28 pairs 7.1 s, mapping 0.7 s). Other subsets, same run: 19-24 6/6
 # (0.57 px, 21.8 s), 15-24 10/10 (0.65 px, 33.3 s); the mapper could not start on 01-10,

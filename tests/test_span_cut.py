@@ -83,3 +83,15 @@ def test_a_straight_line_without_sag_is_not_cut():
     rng = np.random.default_rng(5)
     problem, track = _track([(-100.0, 110.0, 2.0, 1.0, 0.0)], rng)
     assert split_at_supports(problem, track, max_residual_px=5.0) == [track]
+
+
+def test_a_noisy_span_past_the_first_test_is_still_not_cut():
+    """A span whose curves scatter (4 px per photo, each photo's curve shifted as a pose
+    error would) so that one parabola does not fit it within half the residual limit:
+    the kink test itself must find no support (its sigma counts photos, not points)."""
+    rng = np.random.default_rng(6)
+    problem, track = _track([(-100.0, 110.0, 22.0, 18.0, 6.0)], rng)
+    for c in track.curves:
+        c.rays[:, 1] += rng.normal(0, 4.0 / FOCAL_PX)  # the whole curve up or down
+        c.rays[:, :2] += rng.normal(0, 1.5 / FOCAL_PX, (len(c.rays), 2))
+    assert split_at_supports(problem, track, max_residual_px=5.0) == [track]
