@@ -46,27 +46,23 @@ from sim.world import build_world
 from sim.world_flight import simulate_world_flight
 
 
-def true_reconstruction(scene, out: Path):
-    """(rec, truth): the flight simulated, its reconstruction the truth (the module
-    docstring's ``--true-cameras``: tests/truth_wires.py's, as the dense-surface test)."""
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from truth_wires import true_reconstruction as truth_as_reconstruction
-
-    rec, truth, *_ = truth_as_reconstruction(scene, out)
-    return rec, truth
-
-
 def bench(scene, out: Path, threshold: float | None, true_cameras: bool = False,
           dense_only: bool = False) -> list[dict]:
     import pickle
 
     t0 = time.monotonic()
     cached = out / ("truth.pickle" if true_cameras else "reconstruction.pickle")
+    world = None
     if cached.is_file():  # the same scene again: only the clearance
         rec, truth = pickle.loads(cached.read_bytes())
     elif true_cameras:
         out.mkdir(parents=True, exist_ok=True)
-        rec, truth = true_reconstruction(scene, out)
+        # the module docstring's ``--true-cameras``: tests/truth_wires.py's, as the
+        # dense-surface test
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+        from truth_wires import true_reconstruction
+
+        rec, truth, world, *_ = true_reconstruction(scene, out)
         cached.write_bytes(pickle.dumps((rec, truth)))
     else:
         log, truth_path = simulate_world_flight(scene, out, progress=lambda s: None)
@@ -76,7 +72,8 @@ def bench(scene, out: Path, threshold: float | None, true_cameras: bool = False,
             return [{"scene": scene.name, "error": str(exc)}]
         truth = json.loads(truth_path.read_text())
         cached.write_bytes(pickle.dumps((rec, truth)))
-    rows = [measure(rec, scene, truth, threshold, dense)
+    world = world if world is not None else build_world(scene)
+    rows = [measure(rec, scene, truth, world, threshold, dense)
             for dense in ((True,) if true_cameras or dense_only else (False, True))]
     for row in rows:
         row["seconds"] = round(time.monotonic() - t0, 1)
@@ -86,7 +83,8 @@ def bench(scene, out: Path, threshold: float | None, true_cameras: bool = False,
 FULL_COVER = 0.75  # a metre whose 2 m cell the surface covers this much (clearance.py)
 
 
-def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = False) -> dict:
+def measure(rec, scene, truth: dict, world, threshold: float | None, dense: bool = False
+            ) -> dict:
     """Our clearance (to the SfM points, or the dense surface) against the truth's, metre
     by metre, where the true surface under the metre is seen from >= 2 photos.
 
@@ -94,8 +92,8 @@ def measure(rec, scene, truth: dict, threshold: float | None, dense: bool = Fals
     our cameras 1.8 m west, 4.5 m up of the true ones), which moves cameras, wires and
     surface together and leaves clearance alone. Before comparing places, our wire
     metres are brought onto the truth by the median shift of our camera centres onto the
-    true ones (nothing of the wires or the surface enters it)."""
-    world = build_world(scene)
+    true ones (nothing of the wires or the surface enters it). ``world``: the scene's
+    sim World (built once per scene by ``bench``)."""
     thr = threshold if threshold is not None else scene.terrain.min_clearance_m + 2.0
     if dense:
         from process.dense_surface import dense_surface
