@@ -80,17 +80,25 @@ def true_surface_normals(world, lo: np.ndarray, hi: np.ndarray
 CROWN_ALPHA = 0.5
 
 
-def crown_opaque(tree, u_m: np.ndarray, v_m: np.ndarray) -> np.ndarray:
+def crown_alpha(tree) -> np.ndarray:
+    """The crown texture's alpha, 0-1 (float32, what ``crown_opaque`` samples)."""
+    return tree.texture[:, :, 3].astype(np.float32) / 255.0
+
+
+def crown_opaque(tree, u_m: np.ndarray, v_m: np.ndarray, alpha: np.ndarray | None = None
+                 ) -> np.ndarray:
     """Where on a crown quad (u across it, v up from the crown's centre, metres) the
     renderer draws the crown: the texture's alpha there (sim/render.py maps the texture's
     first row to the quad's top, +r, and its first column to -r) at least CROWN_ALPHA.
     The texture's rim is ragged (0.74-0.96 of the radius at the top: random-22's
     corridor crowns drawn 0.19 m lower than a full ellipse's top at the median, 0.57 m at
-    p95), so a full ellipse of radius r is not what the photos show."""
+    p95), so a full ellipse of radius r is not what the photos show. ``alpha``: the
+    tree's ``crown_alpha`` if the caller has it (a copy of the texture per call was 4 of
+    random-12's 10 s in ``photos_seeing``)."""
     import cv2
 
     r = tree.crown_radius_m
-    alpha = tree.texture[:, :, 3].astype(np.float32) / 255.0
+    alpha = crown_alpha(tree) if alpha is None else alpha
     th, tw = alpha.shape
     u_m, v_m = np.atleast_2d(np.asarray(u_m, float)), np.atleast_2d(np.asarray(v_m, float))
     col = ((u_m + r) / (2 * r) * (tw - 1)).astype(np.float32)
@@ -151,22 +159,23 @@ NEAR_TARGET_M = 0.5  # the last stretch of the ray: the target's own surface
 MIN_SEEN_PX = 5.0
 
 
-def _crown_quads(world) -> list[tuple[object, np.ndarray, np.ndarray, np.ndarray]]:
+def _crown_quads(world) -> list[tuple]:
     """Per tree, per quad in the order sim/render.py draws them: (tree, centre, axis
-    across the quad, its normal), horizontal axes."""
+    across the quad, its normal, the crown's alpha), horizontal axes."""
     out = []
     for tr in world.trees:
         c = np.asarray(tr.base_enu_m, float) + [0, 0, tr.height_m - tr.crown_radius_m]
+        alpha = crown_alpha(tr)
         for yaw in (tr.yaw_rad, tr.yaw_rad + math.pi / 2):
             d = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-            out.append((tr, c, d, np.array([-d[1], d[0], 0.0])))
+            out.append((tr, c, d, np.array([-d[1], d[0], 0.0]), alpha))
     return out
 
 
 def _on_quad(target: np.ndarray, quads: list, near: list[int]) -> int | None:
     """The crown quad (index into ``quads``) the target lies on (within a sample), if any."""
     for k in near:
-        tr, c, d, n = quads[k]
+        tr, c, d, n, _ = quads[k]
         off = target - c
         if abs(float(off @ n)) <= 0.5 * SAMPLE_M and abs(float(off @ d)) <= tr.crown_radius_m \
                 and abs(float(off[2])) <= tr.crown_radius_m:
@@ -192,7 +201,7 @@ def _painted_over(cam: np.ndarray, target: np.ndarray, own: int | None, quads: l
             or quads[k][0] is not quads[own][0]
             and float(np.linalg.norm(np.asarray(quads[k][0].base_enu_m) - cam)) < d_own)]
     for k in later:
-        tr, c, d, n = quads[k]
+        tr, c, d, n, alpha = quads[k]
         den = float(ray @ n)
         if abs(den) < 1e-9:
             continue
@@ -201,7 +210,8 @@ def _painted_over(cam: np.ndarray, target: np.ndarray, own: int | None, quads: l
             continue  # behind the camera; on the ground: at or under the ground point
         x = cam + t * ray
         off = x - c
-        if crown_opaque(tr, np.array([[float(off @ d)]]), np.array([[float(off[2])]]))[0, 0]:
+        if crown_opaque(tr, np.array([[float(off @ d)]]), np.array([[float(off[2])]]),
+                        alpha)[0, 0]:
             return True
     return False
 
