@@ -81,6 +81,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="--spans: a Dask scheduler (tcp://host:8786) instead of a local "
                    "cluster; its workers must see the log and OUT at the same paths")
+    p.add_argument("--span-sfm", default="shared", choices=("shared", "own"),
+                   help="--spans: one SfM of all the photos shared by the jobs, so their "
+                   "wires sit in one gauge (default), or each job its own")
     p.set_defaults(func=run)
 
 

@@ -29,7 +29,7 @@ from .progress import Tracker
 from .run_record import RunRecord, sfm_summary
 from .segment import SegmentConfig, segment
 from .segment_ridge import RidgeConfig
-from .sfm import SfmConfig, SfmError, image_name, run_sfm
+from .sfm import SfmConfig, SfmError, SfmResult, image_name, restricted, run_sfm
 from .span_cut import split_at_supports
 from .threads import Background, limit_blas_threads
 from .wire_fit import WireResult, fit_wire, height_above_ground
@@ -98,13 +98,68 @@ class Reconstruction:
     sfm_points: np.ndarray | None = None
 
 
+def _usable_photos(log: FlightLog, camera: CameraModel, photos: Collection[int] | None,
+                   warnings: list[str]) -> tuple[list, dict[int, Pose], dict]:
+    """The photos (of ``photos`` if given) whose size and calibration match the log's
+    calibration, their pose priors and capture records; why each other one was skipped
+    goes to ``warnings`` (the JPEGs go to SfM as they are: nothing is decoded here)."""
+    cal = log.calibration
+    kept: list = []
+    priors: dict[int, Pose] = {}
+    records = {}
+    for photo in log.iter_photos():
+        if photos is not None and photo.seq not in photos:
+            continue
+        try:
+            size = _stored_size(photo)
+        except UndecodableImageError as exc:
+            warnings.append(f"photo {photo.seq}: {exc}; skipped")
+            continue
+        if size != (camera.width, camera.height):
+            warnings.append(f"photo {photo.seq}: {size[0]}x{size[1]} does not "
+                            f"match the calibration ({camera.width}x{camera.height}); skipped")
+            continue
+        if replace(log.calibration_at(photo.stamp_ns), stamp_ns=0) != replace(cal, stamp_ns=0):
+            warnings.append(f"photo {photo.seq}: taken under another camera calibration than "
+                            f"most photos (the log's calibration changed in flight); skipped")
+            continue
+        kept.append(photo)
+        if photo.capture is not None:
+            records[photo.seq] = photo.capture
+            priors[photo.seq] = prior_pose(photo.capture)
+        else:
+            warnings.append(f"photo {photo.seq}: no pose prior in the log")
+    return kept, priors, records
+
+
+def shared_sfm(log_path: str | Path, workdir: Path, cfg: ProcessConfig = ProcessConfig(),
+               progress: Callable[[str], None] = print) -> SfmResult | None:
+    """One SfM of all the log's usable photos, for span jobs to share
+    (``reconstruct(shared=...)``, process/spans.py); None where it fails (each job then
+    runs its own, and falls back on the priors as one job does)."""
+    log = FlightLog.open(log_path)
+    if not log.calibrations:
+        raise ProcessError(f"{log_path}: no camera calibration in the log")
+    kept, _, records = _usable_photos(log, CameraModel.from_calibration(log.calibration),
+                                      None, [])
+    try:
+        return run_sfm([(p.seq, p.data) for p in kept], log.calibration, records,
+                       workdir, cfg.sfm, progress=progress)
+    except SfmError as exc:
+        progress(f"the shared SfM failed ({exc}); each span job runs its own")
+        return None
+
+
 def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = ProcessConfig(),
                 progress: Callable[[str], None] = print,
                 record: RunRecord | None = None,
-                photos: Collection[int] | None = None) -> Reconstruction:
+                photos: Collection[int] | None = None,
+                shared: SfmResult | None = None) -> Reconstruction:
     """``record`` (optional) is filled as the run goes: a run that ends in an error
     still has what it did for its report. ``photos``: only the photos of these seqs (one
-    span job of a corridor, process/spans.py); all by default."""
+    span job of a corridor, process/spans.py); all by default. ``shared``: the SfM of
+    the whole log (``shared_sfm``), of which this run takes its photos' cameras and
+    points instead of running its own."""
     if cfg.solver not in SOLVERS:
         raise ProcessError(f"unknown solver {cfg.solver!r}; use one of {', '.join(SOLVERS)}")
     t_start = time.monotonic()
@@ -134,31 +189,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
 
     # 1. the photos: each one's size and calibration checked, its prior (its pixels are
     # decoded by the segmentation, below)
-    kept: list = []  # the photos (their bytes: the JPEGs go to SfM as they are)
-    priors: dict[int, Pose] = {}
-    records = {}
-    for photo in log.iter_photos():
-        if photos is not None and photo.seq not in photos:
-            continue
-        try:
-            size = _stored_size(photo)
-        except UndecodableImageError as exc:
-            warnings.append(f"photo {photo.seq}: {exc}; skipped")
-            continue
-        if size != (camera.width, camera.height):
-            warnings.append(f"photo {photo.seq}: {size[0]}x{size[1]} does not "
-                            f"match the calibration ({camera.width}x{camera.height}); skipped")
-            continue
-        if replace(log.calibration_at(photo.stamp_ns), stamp_ns=0) != replace(cal, stamp_ns=0):
-            warnings.append(f"photo {photo.seq}: taken under another camera calibration than "
-                            f"most photos (the log's calibration changed in flight); skipped")
-            continue
-        kept.append(photo)
-        if photo.capture is not None:
-            records[photo.seq] = photo.capture
-            priors[photo.seq] = prior_pose(photo.capture)
-        else:
-            warnings.append(f"photo {photo.seq}: no pose prior in the log")
+    kept, priors, records = _usable_photos(log, camera, photos, warnings)
 
     # 2. segmentation in a thread beside SfM, one decoded photo at a time: pycolmap
     # releases the GIL (checked: a Python thread kept running during extract_features),
@@ -177,8 +208,9 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     jpegs = [(p.seq, p.data) for p in kept]
     t = time.monotonic()
     try:
-        sfm: object = run_sfm(jpegs, cal, records, workdir / "sfm", cfg.sfm,
-                              progress=progress)
+        sfm: object = (run_sfm(jpegs, cal, records, workdir / "sfm", cfg.sfm,
+                               progress=progress) if shared is None
+                       else restricted(shared, {p.seq for p in kept}))
     except SfmError as exc:  # handled below, once the segmentation is in
         sfm = exc
     except BaseException:  # Ctrl-C, a bug: the segmentation stops after its photo

@@ -22,7 +22,7 @@ import json
 import logging
 import shutil
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -113,6 +113,28 @@ class SfmResult:
     seconds: float = 0.0
     # extraction_s, matching_s, mapping_s, pairs, pairs_exhaustive
     stats: dict[str, float] = field(default_factory=dict)
+
+
+def restricted(result: SfmResult, seqs: set[int], min_photos: int = 2) -> SfmResult:
+    """``result`` as a span job sees it (process/spans.py, one SfM shared by the jobs): its
+    cameras of ``seqs`` only, the points at least ``min_photos`` of them observe (those a
+    model of these photos alone could have triangulated), renumbered. The cameras keep
+    the whole model's gauge, which is the point: two jobs' own models of neighbouring
+    photos differ by 0.07-0.14 m (tests/test_spans.py), which no merge can undo."""
+    obs = [(pt, seq, xy) for pt, seq, xy in result.observations if seq in seqs]
+    count = np.bincount(np.array([pt for pt, _, _ in obs], dtype=int),
+                        minlength=len(result.points_enu))
+    keep = np.nonzero(count >= min_photos)[0]
+    new = np.full(len(result.points_enu), -1)
+    new[keep] = np.arange(len(keep))
+    return replace(
+        result, poses={s: p for s, p in result.poses.items() if s in seqs},
+        points_enu=result.points_enu[keep],
+        observations=[(int(new[pt]), seq, xy) for pt, seq, xy in obs if new[pt] >= 0],
+        registered=[s for s in result.registered if s in seqs],
+        unregistered=[s for s in result.unregistered if s in seqs],
+        warnings=list(result.warnings), notes=list(result.notes),
+        stats={**result.stats, "shared": 1.0})
 
 
 def image_name(seq: int) -> str:

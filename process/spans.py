@@ -1,9 +1,11 @@
 """`wirescan process --spans`: a corridor as span jobs on a Dask cluster, merged.
 
 The photos are cut into span jobs along the flight path, each with some photos of its
-neighbours (process/span_split.py). Each span job is the whole chain (segmentation,
-SfM of its photos, the association, the solver, the outputs in ``OUT/spans/span-K/``)
-on one Dask worker: a local cluster of ``--workers`` processes by default, or the
+neighbours (process/span_split.py). One SfM of all the photos runs first (a job on a
+worker) and every span job takes its photos' cameras and points from it, so the jobs'
+wires sit in one gauge (``--span-sfm own``: each job its own SfM, nothing before the
+jobs). Each span job is then the rest of the chain (segmentation, the association, the
+solver, the outputs in ``OUT/spans/span-K/``) on one Dask worker: a local cluster of ``--workers`` processes by default, or the
 cluster at ``--scheduler`` (its workers must read the log and write ``OUT`` at the
 same paths: a shared file system). The jobs' results merge into one
 ``reconstruction.json``: the log's one enu origin (every job georeferences on the
@@ -41,6 +43,7 @@ OVERLAP_PHOTOS = 4
 # 0.07-0.14 m, tests/test_spans.py), a lattice tower's base is up to ~10 m wide, and
 # two supports of one line stand a span apart (the shortest the scene family draws: 60 m)
 SAME_SUPPORT_M = 10.0
+SFM_MODES = ("shared", "own")
 
 
 class SpanError(WirescanError):
@@ -80,10 +83,18 @@ def _worker_progress(prefix: str):
     return lambda text: worker.log_event(TOPIC, f"{prefix}{text}")
 
 
+def run_shared_sfm(log_path: str, work_dir: str, cfg: ProcessConfig):
+    """The corridor's one SfM (``reconstruct.shared_sfm``), on a worker; None if it failed."""
+    from .reconstruct import shared_sfm
+
+    return shared_sfm(log_path, Path(work_dir), cfg, _worker_progress("shared SfM: "))
+
+
 def run_span_job(index: int, log_path: str, seqs: list[int], out_dir: str,
-                 cfg: ProcessConfig, opts: OutputOptions) -> dict:
+                 cfg: ProcessConfig, opts: OutputOptions, shared=None) -> dict:
     """One span: the whole chain on its photos, its outputs in ``out_dir``; returns its
-    reconstruction.json (or the error), with its seconds."""
+    reconstruction.json (or the error), with its seconds. ``shared``: the corridor's
+    SfM (``run_shared_sfm``) whose cameras and points the job takes, or None (its own)."""
     from .outputs import assess, reconstruction_json, write_outputs
     from .reconstruct import reconstruct
     from .report import write_failure_report, write_report
@@ -95,7 +106,8 @@ def run_span_job(index: int, log_path: str, seqs: list[int], out_dir: str,
     progress = _worker_progress(f"span {index}: ")
     record = RunRecord(log_path)
     try:
-        rec = reconstruct(log_path, out / "work", cfg, progress, record=record, photos=seqs)
+        rec = reconstruct(log_path, out / "work", cfg, progress, record=record, photos=seqs,
+                          shared=shared)
         a = assess(rec, opts)
         data = reconstruction_json(rec, opts, a)
         write_outputs(out, rec, opts, a)
@@ -138,9 +150,16 @@ def open_client(workers: int, scheduler: str | None):
 
 def process_spans(log_path: str, out: Path, cfg: ProcessConfig, opts: OutputOptions,
                   jobs: int | None, workers: int = 2, scheduler: str | None = None,
-                  overlap: int = OVERLAP_PHOTOS, progress=print) -> dict:
+                  overlap: int = OVERLAP_PHOTOS, progress=print, sfm: str = "shared") -> dict:
     """The corridor in span jobs (``jobs`` None: :func:`auto_jobs`); returns the merged
-    reconstruction.json (also written to ``out``), its ``spans`` listing each job."""
+    reconstruction.json (also written to ``out``), its ``spans`` listing each job.
+    ``sfm``: "shared", one SfM of all the photos first (one job on a worker) whose
+    cameras and points every span job takes, so that the jobs' wires sit in one gauge;
+    "own", each job its own SfM of its photos (nothing runs before the jobs, but two
+    neighbouring jobs' models differ by their own errors: 0.07-0.14 m at 1.1 MP on
+    drone-3wire, tests/test_spans.py)."""
+    if sfm not in SFM_MODES:
+        raise SpanError(f"--span-sfm {sfm!r}: give one of {', '.join(SFM_MODES)}")
     t0 = time.monotonic()
     log = FlightLog.open(log_path)
     positions = {}
@@ -175,8 +194,14 @@ def process_spans(log_path: str, out: Path, cfg: ProcessConfig, opts: OutputOpti
         tracker = Tracker(progress, "span jobs", len(cuts.bounds), "spans")
         from distributed import as_completed
 
+        shared = None
+        if sfm == "shared":
+            progress("spans: one SfM of all the photos, shared by the span jobs")
+            shared = client.submit(run_shared_sfm, str(log_path), str(out / "spans" / "sfm"),
+                                   cfg, pure=False)
         futures = [client.submit(run_span_job, k, str(log_path), sorted(p),
-                                 str(out / "spans" / f"span-{k}"), cfg, opts, pure=False)
+                                 str(out / "spans" / f"span-{k}"), cfg, opts, shared,
+                                 pure=False)
                    for k, p in enumerate(cuts.photos)]
         results = []
         for fut in as_completed(futures):
@@ -184,14 +209,20 @@ def process_spans(log_path: str, out: Path, cfg: ProcessConfig, opts: OutputOpti
             results.append(r)
             tracker.advance(1, note=f"span {r['index']}: " + (
                 r["error"] if "error" in r else f"{len(r['data']['wires'])} wire(s)"))
+        done = shared.result() if shared is not None else None
+        shared_s = done.seconds if done is not None else None
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
     results.sort(key=lambda r: r["index"])
     data = merge(results, cuts, len(log.photos), overlap)
+    data["split"]["sfm"] = ("one SfM of all the photos, shared by the jobs" if sfm == "shared"
+                            else "each job its own SfM of its photos")
     data["metrics"]["seconds"] = {"total": round(time.monotonic() - t0, 2),
                                   "span_jobs": [round(r["seconds"], 2) for r in results]}
+    if shared_s is not None:
+        data["metrics"]["seconds"]["shared_sfm"] = round(shared_s, 2)
     data["metrics"]["workers"] = n_workers
     (out / "reconstruction.json").write_text(json.dumps(data, indent=1))
     write_spans_report(out, data)
@@ -305,7 +336,7 @@ def run_cli(args, out: Path, cfg: ProcessConfig, opts: OutputOptions) -> int:
     try:
         log = flight_log_for(args, out, progress)
         data = process_spans(log, out, cfg, opts, jobs, args.workers, args.scheduler,
-                             progress=progress)
+                             progress=progress, sfm=args.span_sfm)
     finally:
         progress.close()
     for w in data["wires"]:

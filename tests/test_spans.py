@@ -32,6 +32,31 @@ def _corridor_positions(n: int = 30, spacing_m: float = 12.0, bend_deg: float = 
     return pos
 
 
+def test_a_span_job_takes_its_photos_of_the_shared_sfm() -> None:
+    """The shared SfM as one span job sees it: its photos' cameras only (the whole model's
+    poses, untouched), the points two of its photos observe, renumbered, with their
+    observations in its photos only."""
+    from process.camera_model import Pose
+    from process.sfm import SfmResult, restricted
+
+    pts = np.arange(12.0).reshape(4, 3)
+    xy = lambda k: np.array([float(k), 0.0])
+    # point 0: photos 0, 1 (the job's); 1: photos 1, 2 (one of the job's); 2: 0, 1, 2;
+    # 3: photos 2, 3 (none of the job's)
+    obs = [(0, 0, xy(0)), (0, 1, xy(1)), (1, 1, xy(2)), (1, 2, xy(3)), (2, 0, xy(4)),
+           (2, 1, xy(5)), (2, 2, xy(6)), (3, 2, xy(7)), (3, 3, xy(8))]
+    poses = {s: Pose(np.eye(3), np.array([s, 0.0, 0.0])) for s in range(3)}  # 3: unregistered
+    full = SfmResult(poses, pts, obs, [0, 1, 2], [3], 0.5, 4.0, None, stats={"pairs": 6})
+    job = restricted(full, {0, 1, 3})
+    assert sorted(job.poses) == [0, 1] and job.poses[1] is poses[1]
+    assert job.registered == [0, 1] and job.unregistered == [3]
+    np.testing.assert_array_equal(job.points_enu, pts[[0, 2]])
+    assert [(p, s, float(x[0])) for p, s, x in job.observations] == [
+        (0, 0, 0.0), (0, 1, 1.0), (1, 0, 4.0), (1, 1, 5.0)]
+    assert job.mean_reprojection_px == 0.5 and job.stats["pairs"] == 6
+    assert len(full.points_enu) == 4 and len(full.observations) == 9  # the whole untouched
+
+
 def test_along_track_follows_a_bend() -> None:
     pos = _corridor_positions(20, 10.0, bend_deg=40.0)
     track = AlongTrack.from_positions(np.array([pos[i] for i in range(20)]))
@@ -204,10 +229,11 @@ def test_two_span_jobs_merge_into_one_reconstruction(one_and_two_jobs) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="issue 14's 'the same wires as one job within 0.02 m' "
-                   "is not met: each job has its own SfM of fewer photos; at 1.1 MP the two "
-                   "ways differ by 0.07-0.14 m (each 0.10-0.25 m from the truth)")
 def test_span_jobs_give_the_same_wires_as_one_job(one_and_two_jobs) -> None:
+    """Issue 14: the same wires as one job within 0.02 m. The jobs share one SfM (the
+    default ``--span-sfm shared``): with a model of their own each, the two ways differed
+    by 0.07-0.14 m (each 0.10-0.25 m from the truth), the jobs' own gauges. Measured
+    2026-12-16 with the shared SfM: 0.018, 0.013, 0.006 m (medians; max 0.05-0.06 m)."""
     both = one_and_two_jobs[-1]
     assert both and all(x["median_m"] <= 0.02 for x in both), both
 
