@@ -2,7 +2,7 @@
 
     python bench/speed.py [--cases handheld-3000:7,handheld-6000:7,drone-3wire:11,corridor:30,corridor:60]
                           [--random 1,2,3] [--sift-sizes 1600,2400,3200] [--sequential]
-                          [--cache DIR]
+                          [--cache DIR] [--association-only]
 
 A case is ``SCENE:PHOTOS[:MATCHING]``: ``handheld-3000`` and ``handheld-6000`` are the
 paper's setting (handheld-6wire) at 3000x2000 and at its own 6000x4000 px,
@@ -16,7 +16,10 @@ case once per SIFT extraction size (``--sift-max-size``, px of the longer side) 
 speed and accuracy are read against the size on the same flights (issue 14: "extraction
 sized to what the wires need: measure accuracy against size"). ``--sequential`` runs
 each case a second time with the segmentation before SfM instead of beside it (the
-overlap's gain, measured on the same flights in one run).
+overlap's gain, measured on the same flights in one run). ``--association-only`` runs
+no SfM: it replays the association of each case from the curves and cameras an earlier
+run kept (``CACHE/work/CASE/association_input.npz``), CPU seconds and groups, and how
+its CPU time grew with the photos.
 
 Per case, one row: seconds of each stage (wall clock), the process's CPU seconds,
 SfM pairs against the exhaustive count, photos registered, solver evaluations, and
@@ -191,6 +194,32 @@ def run_case(case: str, cache: Path, sift_px: int | None = None,
     return row
 
 
+def replay_association(case: str, cache: Path) -> dict:
+    """The association of a case again, as ``reconstruct`` runs it, on what an earlier
+    run kept: CPU seconds (one core), curves, groups and measured pairs."""
+    from capture.flightlog import FlightLog
+    from process import reconstruct as R
+    from process.associate import associate, sample_curves
+    from process.camera_model import CameraModel
+
+    log, _, _ = simulated(case, cache)
+    work = cache / "work" / case.replace(":", "-").replace("@", "-")
+    fl = FlightLog.open(log)
+    cam = CameraModel.from_calibration(fl.calibration)
+    records = {p.seq: p.capture for p in fl.iter_photos() if p.capture is not None}
+    inp = R.load_association_input(work / R.ASSOCIATION_INPUT_FILE)
+    cfg = ProcessConfig()
+    curves = [c for c in sample_curves(inp["segs"], cam, cfg.association)
+              if c.seq in inp["poses"]]
+    curves, doubt = R._registered_curves(curves, inp["registered"], inp["doubt_px"],
+                                         records, cam, cfg, [])
+    cpu0, t0 = time.process_time(), time.monotonic()
+    a = associate(curves, inp["poses"], cam, inp["points_enu"], cfg.association, doubt)
+    return {"case": case, "photos": len(inp["poses"]), "curves": len(curves),
+            "groups": len(a.groups), "pairs_measured": a.pairs_measured,
+            "cpu_s": time.process_time() - cpu0, "wall_s": time.monotonic() - t0}
+
+
 def _f(v, fmt: str = "{:.1f}") -> str:
     return "-" if v is None else fmt.format(v)
 
@@ -252,10 +281,25 @@ def main() -> None:
     ap.add_argument("--sequential", action="store_true",
                     help="also run each case with the segmentation before SfM")
     ap.add_argument("--cache", type=Path, default=Path("/tmp/wirescan-speed"))
+    ap.add_argument("--association-only", action="store_true",
+                    help="replay each case's association from an earlier run's work folder")
     args = ap.parse_args()
     args.cache.mkdir(parents=True, exist_ok=True)
     cases = [c for c in args.cases.split(",") if c]
     cases += [f"random-{s}" for s in args.random.split(",") if s]
+    if args.association_only:
+        rows = []
+        for case in cases:
+            rows.append(replay_association(case, args.cache))
+            r = rows[-1]
+            print(f"{case:18s} {r['photos']:3d} photos {r['curves']:4d} curves: "
+                  f"{r['cpu_s']:6.1f} CPU s ({r['wall_s']:.1f} s wall), {r['groups']} groups, "
+                  f"{r['pairs_measured']} pair medians on the sweep", flush=True)
+        for a, b in itertools.combinations(rows, 2):
+            if a["case"].split(":")[0] == b["case"].split(":")[0] and a["photos"] < b["photos"]:
+                print(f"{a['case']} -> {b['case']} (photos x{b['photos'] / a['photos']:.2f}): "
+                      f"association CPU x{b['cpu_s'] / max(a['cpu_s'], 1e-9):.2f}")
+        return
     print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at the start",
           flush=True)
     print(HEADER, flush=True)

@@ -25,8 +25,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .camera_model import CameraModel, Pose
+from .group_moves import move_to_better_groups
 from .pass_regroup import Depths, reassign_on_planes, regroup_across_passes, viewpoint_passes
 from .problem import Curve, State
+from .sorted_nearest import CurveRays, SortedCasts
 from .wires2d import Wires2D
 
 
@@ -212,8 +214,9 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
     # plane within a px (random-5: true pairs 3.1 px on the sweep, pairs of two wires
     # crossing in the image 1.1 px). Each pair that could be grouped gets its agreement
     # between the sweep's planes, so the grouping takes the pairs in the order they agree.
-    best = _refined_best(curves, cost, base, dists, rays, camera, cfg, 2.0 * tol,
-                         grazing)
+    pair_px = _pair_px_on_planes(rays, camera, cfg, grazing)
+    best = _refined_best(curves, cost, dists, lambda side, x: base + side * np.exp(x),
+                         pair_px, 2.0 * tol)
 
     groups = _reassign(curves, _group(curves, cost, cast_sz, tol, best), best, cost,
                        cast_sz, tol, cfg)
@@ -221,7 +224,7 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
     pass_of_cam = viewpoint_passes(state.c)
     if pass_of_cam.any():
         mid = cost.shape[2] // 2
-        depths = Depths(curves, rays, camera, cost, dists, base, grazing, _pair_cost, cfg)
+        depths = Depths(curves, cost, dists, base, pair_px)
 
         def compatible(G: list[int]) -> bool:
             return _compatible(G, curves, cost, cast_sz, tol, mid)
@@ -293,8 +296,9 @@ def _sweep_costs(curves: list[Curve], cast_all, trees: _LazyTrees, tol: float,
                 kmin[i, k] = cc.px_per_m_min
     seq = np.array([cv.seq for cv in curves])
     cost = np.full((n, n, K), np.inf)
-    evaluated = 0
     need = max(cfg.min_overlap, 1e-12)
+    grazing = any(cc is not None and cc.at_depth is None for row in cast_all for cc in row)
+    to_measure = []  # (a, b, plane) of the pairs measured
     with np.errstate(invalid="ignore"):
         for a in range(n - 1):
             bs = np.arange(a + 1, n)
@@ -312,12 +316,31 @@ def _sweep_costs(curves: list[Curve], cast_all, trees: _LazyTrees, tol: float,
             far = overlaps & (gap_px > 2.0 * tol)
             bi, ki = np.nonzero(far)
             cost[a, bs[bi], ki] = cost[bs[bi], a, ki] = gap_px[bi, ki]
-            for j, k in zip(*np.nonzero(overlaps & ~far)):
-                b = int(bs[j])
-                cost[a, b, k] = cost[b, a, k] = _pair_cost(
-                    cast_all[a][k], trees[b, k], cast_all[b][k], trees[a, k], cfg,
-                    overlap_checked=True)
-                evaluated += 1
+            bi, ki = np.nonzero(overlaps & ~far)
+            to_measure.append((np.full(len(bi), a), bs[bi], ki))
+    if not to_measure:
+        return cost, 0
+    A_, B_, K_ = (np.concatenate(v) for v in zip(*to_measure))
+    evaluated = len(A_)
+    if grazing:  # px across each ray: pair by pair, with the trees' nearest points
+        for a, b, k in zip(A_.tolist(), B_.tolist(), K_.tolist()):
+            cost[a, b, k] = cost[b, a, k] = _pair_cost(
+                cast_all[a][k], trees[b, k], cast_all[b][k], trees[a, k], cfg,
+                overlap_checked=True)
+        return cost, evaluated
+    # a pass: px per m at the plane's distance, every pair of a plane in one batch
+    for k in np.unique(K_).tolist():
+        sel = np.flatnonzero(K_ == k)
+        a, b = A_[sel], B_[sel]
+        on_k = np.unique(np.concatenate([a, b]))
+        entry = np.full(n, -1)
+        entry[on_k] = np.arange(len(on_k))
+        med = SortedCasts([cast_all[i][k].sz for i in on_k.tolist()]).medians(
+            entry[a], entry[b], need)
+        at = np.array([cast_all[i][k].at_depth if cast_all[i][k] is not None else np.nan
+                       for i in range(n)])
+        # as _pair_cost: the median, halved, times the two photos' px per m summed
+        cost[a, b, k] = cost[b, a, k] = med * 0.5 * (at[a] + at[b])
     return cost, evaluated
 
 
@@ -428,51 +451,85 @@ def _pair_cost(ca: _Cast | None, tree_b, cb: _Cast | None, tree_a, cfg: Associat
                                            cb.px(ib, sz_a[nb] - sz_b[ib])])))
 
 
-def _refined_best(curves: list[Curve], cost: np.ndarray, base: float, dists: np.ndarray,
-                  rays: list[_WorldRays], camera: CameraModel, cfg: AssociationConfig,
-                  limit_px: float, grazing: bool = False) -> np.ndarray:
+def _pair_px_on_planes(rays: list[_WorldRays], camera: CameraModel, cfg: AssociationConfig,
+                       grazing: bool):
+    """``pair_px(a, b, offsets)``: each pair's agreement (px, ``_pair_cost``) with both
+    curves cast on the plane at its offset. A pass: all pairs in one compiled call; a
+    flight that crosses the planes (px across each ray): pair by pair, with the trees."""
+    if grazing:
+        def pair_px(a, b, offsets) -> np.ndarray:
+            offsets = np.asarray(offsets, float)
+            if len(a) > 1 and np.all(offsets == offsets[0]):  # one plane: cast each once
+                on = {i: rays[i].on(float(offsets[0]), camera.focal_px, True)
+                      for i in set(a.tolist()) | set(b.tolist())}
+                trees = {i: cKDTree(c.sz) for i, c in on.items() if c is not None}
+                return np.array([_pair_cost(on[i], trees.get(j), on[j], trees.get(i), cfg)
+                                 for i, j in zip(a.tolist(), b.tolist())])
+            return np.array([_cast_pair_cost(rays[i], rays[j], float(o), camera, cfg, True)
+                             for i, j, o in zip(a, b, offsets)])
+        return pair_px
+    world = CurveRays(rays)
+    need = max(cfg.min_overlap, 1e-12)
+    return lambda a, b, offsets: world.pair_px(a, b, offsets, camera.focal_px, need)
+
+
+def _refined_best(curves: list[Curve], cost: np.ndarray, dists: np.ndarray, plane,
+                  pair_px, limit_px: float) -> np.ndarray:
     """Each pair's best agreement (px) over every plane, not only the sweep's: for the
     pairs under ``limit_px`` on the sweep, a golden-section search over the depth between
-    the sweep planes either side of their best one."""
+    the sweep planes either side of their best one (every pair's search a step at a
+    time, all pairs together). ``plane(side, log_depth)``: the plane's offset;
+    ``pair_px``: as ``_pair_px_on_planes`` gives it."""
     best = cost.min(axis=2)
+    n = len(curves)
+    a, b = np.triu_indices(n, 1)
+    keep = best[a, b] < limit_px
+    a, b = a[keep], b[keep]
+    k = np.argmin(cost[a, b], axis=1)
+    side = np.sign(dists[k])
+    log_dists = np.log(np.abs(dists))
+    # the bracket: the sweep planes either side of k, on k's side of the cameras
+    K = len(dists)
+    lo, hi = log_dists[k].copy(), log_dists[k].copy()
+    for j in (k - 1, k + 1):
+        inside = (j >= 0) & (j < K)
+        jc = np.clip(j, 0, K - 1)
+        same = inside & (np.sign(dists[jc]) == side)
+        lo = np.where(same, np.minimum(lo, log_dists[jc]), lo)
+        hi = np.where(same, np.maximum(hi, log_dists[jc]), hi)
+    keep = hi > lo
+    a, b, side, lo, hi = a[keep], b[keep], side[keep], lo[keep], hi[keep]
+    if not len(a):
+        return best
 
-    def pair(a: int, b: int, side: float, log_d: float) -> float:
-        offset = base + side * float(np.exp(log_d))
-        ca = rays[a].on(offset, camera.focal_px, grazing)
-        cb = rays[b].on(offset, camera.focal_px, grazing)
-        if ca is None or cb is None:
-            return np.inf
-        return _pair_cost(ca, cKDTree(cb.sz), cb, cKDTree(ca.sz), cfg)
+    def at(x: np.ndarray) -> np.ndarray:
+        return pair_px(a, b, np.array([plane(sd, v) for sd, v in zip(side, x)]))
 
     gold = 0.5 * (np.sqrt(5.0) - 1.0)
-    log_dists = np.log(np.abs(dists))
-    n = len(curves)
-    for a in range(n):
-        for b in range(a + 1, n):
-            if not best[a, b] < limit_px:
-                continue
-            k = int(np.argmin(cost[a, b]))
-            side = float(np.sign(dists[k]))
-            near = [j for j in (k - 1, k + 1) if 0 <= j < len(dists)
-                    and np.sign(dists[j]) == side]  # the bracket stays on k's side
-            bracket = [log_dists[j] for j in near + [k]]
-            lo, hi = min(bracket), max(bracket)
-            if hi <= lo:
-                continue
-            # 12 steps shrink the bracket (two sweep steps) 300-fold: to ~0.1 % of the depth
-            x1, x2 = hi - gold * (hi - lo), lo + gold * (hi - lo)
-            f1, f2 = pair(a, b, side, x1), pair(a, b, side, x2)
-            for _ in range(12):
-                if f1 <= f2:
-                    hi, x2, f2 = x2, x1, f1
-                    x1 = hi - gold * (hi - lo)
-                    f1 = pair(a, b, side, x1)
-                else:
-                    lo, x1, f1 = x1, x2, f2
-                    x2 = lo + gold * (hi - lo)
-                    f2 = pair(a, b, side, x2)
-            best[a, b] = best[b, a] = min(best[a, b], f1, f2)
+    # 12 steps shrink the bracket (two sweep steps) 300-fold: to ~0.1 % of the depth
+    x1, x2 = hi - gold * (hi - lo), lo + gold * (hi - lo)
+    f1, f2 = at(x1), at(x2)
+    for _ in range(12):
+        # f1 <= f2: keep [lo, x2], x1 becomes x2 and a new x1; else keep [x1, hi]
+        left = f1 <= f2
+        hi, lo = np.where(left, x2, hi), np.where(left, lo, x1)
+        x_new = np.where(left, hi - gold * (hi - lo), lo + gold * (hi - lo))
+        f_new = at(x_new)
+        x1, x2 = np.where(left, x_new, x2), np.where(left, x1, x_new)
+        f1, f2 = np.where(left, f_new, f2), np.where(left, f1, f_new)
+    refined = np.minimum(np.minimum(best[a, b], f1), f2)
+    best[a, b] = best[b, a] = refined
     return best
+
+
+def _cast_pair_cost(ra: _WorldRays, rb: _WorldRays, offset: float, camera: CameraModel,
+                    cfg: AssociationConfig, grazing: bool) -> float:
+    """One pair's agreement (px) on the plane at ``offset``."""
+    ca = ra.on(offset, camera.focal_px, grazing)
+    cb = rb.on(offset, camera.focal_px, grazing)
+    if ca is None or cb is None:
+        return np.inf
+    return _pair_cost(ca, cKDTree(cb.sz), cb, cKDTree(ca.sz), cfg)
 
 
 def _group(curves: list[Curve], cost: np.ndarray, cast_sz, tol: float,
@@ -515,32 +572,25 @@ def _reassign(curves: list[Curve], groups: list[list[int]], best: np.ndarray,
     groups = [list(g) for g in groups]
     mid = cost.shape[2] // 2
 
-    def agreement(i: int, g: list[int]) -> float:
-        v = [best[i, j] for j in g if j != i and curves[j].seq != curves[i].seq
+    def agreement(i: int, gi: int, without: int | None = None) -> float:
+        v = [best[i, j] for j in groups[gi] if j != i and curves[j].seq != curves[i].seq
              and np.isfinite(best[i, j])]
         return float(np.median(v)) if v else np.inf
 
-    def fits(i: int, g: list[int]) -> bool:
-        return all(curves[j].seq != curves[i].seq
-                   or _side_by_side(cast_sz, i, j, mid) <= 0.1 for j in g if j != i)
+    def candidates(gi: int) -> list[int]:
+        return [h for h in range(len(groups)) if h != gi and len(groups[h]) >= 2]
 
+    def clashes(i: int, k: int) -> bool:  # one photo, two curves side by side
+        return k != i and curves[k].seq == curves[i].seq and _side_by_side(
+            cast_sz, i, k, mid) > 0.1
+
+    def compatible(G: list[int]) -> bool:
+        return _compatible(G, curves, cost, cast_sz, tol, mid)
+
+    # clearly better only: a tie is left as the grouping made it
     for _ in range(rounds):
-        moved = False
-        for gi in range(len(groups)):
-            for i in list(groups[gi]):
-                own = agreement(i, groups[gi])
-                scores = [(agreement(i, h), hi) for hi, h in enumerate(groups)
-                          if hi != gi and len(h) >= 2]
-                if not scores:
-                    continue
-                other, hi = min(scores)
-                # clearly better only: a tie is left as the grouping made it
-                if (other * cfg.ambiguity_ratio ** 0.5 < own and fits(i, groups[hi])
-                        and _compatible(groups[hi] + [i], curves, cost, cast_sz, tol, mid)):
-                    groups[gi].remove(i)
-                    groups[hi].append(i)
-                    moved = True
-        if not moved:
+        if not move_to_better_groups(curves, groups, agreement, candidates, clashes,
+                                     compatible, cfg.ambiguity_ratio ** 0.5):
             break
     return [g for g in groups if g]
 

@@ -19,7 +19,8 @@ do agree.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
+
+from .group_moves import move_to_better_groups
 
 # A pass's part of a group may cost at most this many times its own best agreement on the
 # plane the other pass's part agrees best on. Measured on random-9 (tuning seed, two
@@ -64,11 +65,11 @@ class Depths:
     """A set of curves' mean pair agreement (px) on any plane of the common normal, and
     the plane it is best on."""
 
-    def __init__(self, curves, rays, camera, cost, dists, base, grazing, pair_cost, cfg
-                 ) -> None:
-        self.curves, self.rays, self.camera = curves, rays, camera
-        self.cost, self.dists, self.base, self.grazing = cost, dists, base, grazing
-        self.pair_cost, self.cfg = pair_cost, cfg
+    def __init__(self, curves, cost, dists, base, pair_px) -> None:
+        """``pair_px(a, b, offsets)``: each pair's agreement (px) with both curves cast
+        on the plane at its offset (``associate._pair_px_on_planes``)."""
+        self.curves, self.cost, self.dists, self.base = curves, cost, dists, base
+        self.pair_px = pair_px
         self._best: dict[frozenset, tuple[float, float] | None] = {}
 
     def pairs(self, I, J=None) -> list[tuple[int, int]]:
@@ -79,12 +80,11 @@ class Depths:
 
     def at(self, pairs: list[tuple[int, int]], offset: float) -> float:
         """Mean agreement (px) of ``pairs`` on the plane at ``offset`` (inf: none meets)."""
-        idx = sorted({i for p in pairs for i in p})
-        casts = {i: self.rays[i].on(offset, self.camera.focal_px, self.grazing) for i in idx}
-        trees = {i: cKDTree(c.sz) for i, c in casts.items() if c is not None}
-        v = [self.pair_cost(casts[a], trees.get(b), casts[b], trees.get(a), self.cfg)
-             for a, b in pairs]
-        v = [c for c in v if np.isfinite(c)]
+        if not pairs:
+            return np.inf
+        a, b = np.array(pairs).T
+        v = [c for c in self.pair_px(a, b, np.full(len(a), offset)).tolist()
+             if np.isfinite(c)]
         return float(np.mean(v)) if v else np.inf
 
     def best(self, I: list[int]) -> tuple[float, float] | None:
@@ -223,62 +223,35 @@ def reassign_on_planes(curves, groups: list[list[int]], dep: Depths, compatible,
     that group holds a curve of its photo beside it, the two swap if that lowers the sum
     of their agreements as clearly. The group joined must still be ``compatible``."""
     groups = [list(g) for g in groups]
-    n = len(curves)
     clear = DEPTH_AGREEMENT_RATIO ** 0.5
     for _ in range(rounds):
         live = [gi for gi, g in enumerate(groups) if len({curves[i].seq for i in g}) >= 2]
         planes = {gi: dep.best(groups[gi]) for gi in live}
         live = [gi for gi in live if planes[gi] is not None]
-        casts, trees = {}, {}
-        for gi in live:
-            off = planes[gi][0]
-            for i in range(n):
-                c = dep.rays[i].on(off, dep.camera.focal_px, dep.grazing)
-                casts[gi, i] = c
-                trees[gi, i] = cKDTree(c.sz) if c is not None else None
+        # a pair's agreement on a group's plane, measured once a round (the planes stay)
+        known: dict[tuple[int, int, int], float] = {}
 
-        def agreement(i: int, gi: int, without: int | None = None, casts=casts,
-                      trees=trees) -> float:
-            v = [dep.pair_cost(casts[gi, i], trees[gi, j], casts[gi, j], trees[gi, i],
-                               dep.cfg)
-                 for j in groups[gi] if j != i and j != without
-                 and curves[j].seq != curves[i].seq]
+        def agreement(i: int, gi: int, without: int | None = None, planes=planes,
+                      known=known) -> float:
+            js = [j for j in groups[gi] if j != i and j != without
+                  and curves[j].seq != curves[i].seq]
+            new = [j for j in js if (gi, min(i, j), max(i, j)) not in known]
+            if new:
+                px = dep.pair_px(np.full(len(new), i), np.array(new),
+                                 np.full(len(new), planes[gi][0]))
+                known.update(((gi, min(i, j), max(i, j)), x) for j, x in zip(new, px))
+            v = [known[gi, min(i, j), max(i, j)] for j in js]
             v = [x for x in v if np.isfinite(x)]
             return float(np.median(v)) if v else np.inf
 
-        group_of = {i: gi for gi, g in enumerate(groups) for i in g}
-        moved = False
-        for i in range(n):
-            gi = group_of[i]
-            if gi not in planes or planes.get(gi) is None:
-                continue
-            own = agreement(i, gi)
-            options = sorted((agreement(i, h), h) for h in live if h != gi)
-            for other, h in options[:3]:
-                if not other * clear < own:
-                    break
-                rivals = [k for k in groups[h] if curves[k].seq == curves[i].seq]
-                if not rivals:
-                    if compatible(groups[h] + [i]):
-                        groups[gi].remove(i)
-                        groups[h].append(i)
-                        group_of[i] = h
-                        moved = True
-                        break
-                    continue
-                if len(rivals) != 1:
-                    continue
-                k = rivals[0]
-                stay = own + agreement(k, h)
-                swap = other + agreement(k, gi, without=i)
-                if swap * clear < stay:
-                    A = [x for x in groups[gi] if x != i] + [k]
-                    B = [x for x in groups[h] if x != k] + [i]
-                    if compatible(A) and compatible(B):
-                        groups[gi], groups[h] = A, B
-                        group_of[i], group_of[k] = h, gi
-                        moved = True
-                        break
-        if not moved:
+        def candidates(gi: int, live=live) -> list[int]:
+            return [h for h in live if h != gi] if gi in live else []
+
+        def clashes(i: int, k: int) -> bool:  # one photo: a swap, not a second curve
+            return curves[k].seq == curves[i].seq
+
+        if not move_to_better_groups(curves, groups, agreement, candidates, clashes,
+                                     compatible, clear, options=3, swaps=True,
+                                     order="curves"):
             break
     return [g for g in groups if g]
