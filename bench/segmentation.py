@@ -65,7 +65,8 @@ simulator's renders of seeds < 1000, each data set dealt round the folds):
       width_cv after the thick dark cables on sky of TTPLA 53_00231; border_ends after the
       previous round's off-cable curves, its reach the detector's 3 x widest sigma); the
       outer band's width (2 x the curve's width) is a double yellow line's geometry, not
-      fitted
+      fitted; round 4's candidates for paint and edges (listed below DETECTOR_GRID) were
+      measured on 5-fold held-back folds of all four sets and none was adopted
   classifier coefficients (process/seg_confidence.py): fitted on the training folds only,
       each data set weighing alike
   classifier L2 penalty: chosen inside the training folds (inner 4-fold split)
@@ -89,26 +90,62 @@ DETECTOR_GRID: dict[str, dict] = {
     # (cables on some candidate 59 -> 63); sim 278 -> 281/335, 9 off; PLDM ODS 0.955 ->
     # 0.952, mendeley 0.878 -> 0.875; objective 0.864 -> 0.868 (< 0.005 ahead: not shipped)
     "border chord": {"border_chord_length": True},
-    # pieces of one wire joined whatever their polarity, each point keeping its own (a
-    # sunlit cable: bright over dark grass, dark over bright road; segment_ridge
-    # merge_across_polarity, side lobes dropped first). Dev run (5-fold held back, not
-    # nested, with border_ends): TTPLA 49/66, 13 off -> 41/66, 9 off (cables on some
-    # candidate 59 -> 50), PLDM 0.952 -> 0.934, sim 278 -> 216/335; without the side-lobe
-    # step 49/66, 15 off (59 on a candidate); with a stricter one (lobe 1.5x weaker than
-    # the line beside it, 1.2-2.2 scales away) 47/66, 15 off (57)
-    "mixed polarity": {"merge_across_polarity": True},
 }
-# Round 1 of this grid (shipped then 90/98; the same folds and objective), entries since
-# dropped because every outer fold's training folds scored them below the shipped setting
-# or within 0.01 of it (inner objective, folds 0-4):
-ROUND1 = """  round 1 (shipped 90/98): shipped 0.845 0.828 0.850 0.840 0.829
+# Earlier rounds of this grid (the same folds and objective), entries since dropped because
+# every outer fold's training folds scored them below the shipped setting or within 0.01 of
+# it (inner objective, folds 0-4):
+EARLIER_ROUNDS = """  round 1 (shipped 90/98): shipped 0.845 0.828 0.850 0.840 0.829
       hyst 85/97 0.865 0.854 0.854 0.858 0.843 (chosen in folds 0-3 -> now shipped)
       length 0.10 0.848 0.850 0.844 0.852 0.844 (chosen in fold 4)
       hyst 93/99 0.792 0.796 0.777 0.785 0.769   sigma+4.2 (ridge scale 4.2 px added)
       0.817 0.825 0.842 0.847 0.836   group 5px 0.806 0.813 0.833 0.824 0.808
       gap 0.25 x diagonal 0.841 0.826 0.850 0.834 0.828: dropped
-  round 2 (shipped 85/97): hyst 90/98 (shipped in round 1) 0.845 0.828 0.850 0.840 0.829
-      against shipped 0.865 0.854 0.854 0.858 0.843: below it in every fold, dropped"""
+  round 2 (shipped 85/97; runs of 11:03 and 14:15 UTC, 2026-12-16): hyst 90/98 0.845 0.828
+      0.850 0.840 0.829 against shipped 0.865 0.854 0.854 0.858 0.843: below it in every
+      fold, dropped. Measured, not copied, though the digits are round 1's (10:43): all
+      three runs had the same features (side_texture and width_cv since 10:23), folds and
+      detector per setting (only the default moved from 90/98 to 85/97), and the bench is
+      deterministic. border_ends (16:54) came after it.
+  round 3 (17:37) and round 4 (20:59, with hyst 90/98 back in the grid to measure it again
+      with border_ends; the same features, folds and objective in both): mixed polarity
+      (segment_ridge merge_across_polarity: pieces of one wire joined whatever their
+      polarity, each point keeping its own, the other sign's side lobes dropped first)
+      0.809 0.798 0.794 0.817 0.812, last in every fold (all sets 0.825 against shipped
+      0.864; 5-fold dev run TTPLA 49/66, 13 off -> 41/66, 9 off, PLDM 0.952 -> 0.934, sim
+      278 -> 216/335): dropped, and the option removed from the detector after round 4.
+      Round 4: hyst 90/98 0.842 0.828 0.847 0.843 0.838 against shipped 0.857 0.852 0.851
+      0.864 0.859 (all sets 0.834 vs 0.864): below it in every fold again, dropped"""
+
+# Round 4 (2026-12-16, ~20:50 UTC): features for paint and edges, each measured as an
+# addition to the shipped FEATURES on the 5-fold held-back folds of all four sets (not
+# nested; shipped detector's candidates; penalty fixed at the shipped 10), none adopted.
+# F at 0.5 for PLDM/mendeley-pl (TTPLA and sim: cables found, curves off):
+#   shipped features                 PLDM 0.948 mend 0.869 TTPLA 49/66 13 off  sim 278/335 9 off
+#   + beyond_step (|outer_l - outer_r| over |contrast| + it + 1, median over profiles: the
+#     level beyond each side, past the near bands: a kerb, a road edge, a crossarm's edge)
+#                                    PLDM 0.945 mend 0.874 TTPLA 49/66 14 off  sim 278 9 off
+#   + yellow_excess ((R+G)/2 - B of the core over the near sides: yellow paint > 0, the
+#     asphalt between a double yellow line < 0)          the same as shipped, to the digit
+#   + both                           PLDM 0.948 mend 0.874 TTPLA 49/66 14 off  sim 278 9 off
+#   + both + step_sign (|sum| over sum of |outer_l - outer_r|: one side always brighter)
+#                                    PLDM 0.945 mend 0.878 TTPLA 49/66 16 off  sim 278 8 off
+#   + both + core_chroma (max - min channel in the core: low for white paint, and for a
+#     cable too)                     PLDM 0.945 mend 0.867 TTPLA 50/66 14 off  sim 277 9 off
+#   + both + width_slope (Theil-Sen trend of the width, end to end, over its median:
+#     perspective)                   PLDM 0.945 mend 0.874 TTPLA 49/66 14 off  sim 279 9 off
+#   + both + near_step_sign (step_sign on the near bands)    TTPLA 49/66 16 off
+#   + outer_min_ratio (the smaller of the line's contrast against either outer level)
+#                                    PLDM 0.945 mend 0.863 TTPLA 49/66 15 off  sim 275 9 off
+#   without the simulator in the folds: shipped 49/66 10 off; + beyond_step 48/66 10 off.
+# beyond_step is above 0.5 for none of the 230 real wires (max 0.43) and for 39 of 227 real
+# non-wires, but those were already rejected; the curves still kept off a cable lie inside
+# the wires' range (kerb 0.40, pole 0.38, road edge 0.36, white paint 0.02, the yellow gap
+# 0.03) except 08_1890's crossarm edge (0.86: 0.63 -> 0.58, still kept). yellow_excess
+# separates 04_3420's yellow lines (+0.10, +0.17) and 04_585's gap (-0.39), but 3 of the
+# 4 sets hold no yellow paint and TTPLA's cables against a low sun read +0.05-0.09: the fit
+# gives it no weight. Of the 13 off-cable curves 4 are on cables TTPLA did not label.
+# (Measured with a script outside the repository that added these to seg_features on the
+# cached candidates of c20dff3; the detector has not changed since.)
 
 
 def candidate_config(overrides: dict | None = None) -> SegmentConfig:
@@ -495,7 +532,7 @@ def main() -> None:
     if overrides:
         print(f"detector setting: {overrides} (not the shipped RidgeConfig)")
     print(PROVENANCE)
-    print(ROUND1)
+    print(EARLIER_ROUNDS)
     heuristic = [dataclasses.replace(it["wires"], wires=[
         dataclasses.replace(w, confidence=w.extra["heuristic"]) for w in it["wires"].wires
         if w.length_px >= RidgeConfig().fallback_min_length_frac * np.hypot(

@@ -33,9 +33,6 @@ feed the curve classifier (``seg_confidence``); the names say what each measures
 - a cable crosses the frame or ends at its support, so its ends lie at the frame's
   border (``border_ends``: the fraction of its two ends there, as the detector found
   them); a painted dash, a kerb's end, a seam between slabs ends inside the frame.
-
-A curve the detector joined across a change of background (``polarity_px``, see
-``wires2d.point_polarity``) is measured point by point with each point's own polarity.
 """
 
 from __future__ import annotations
@@ -43,7 +40,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .wires2d import Wire2D, border_ends, normals_of, point_polarity
+from .wires2d import Wire2D, border_ends, normals_of
 
 MEASURED = ("length_frac", "span_frac", "coverage", "rms_rel", "sag_frac", "snr", "contrast",
            "step_ratio", "steady", "width_rel", "width_growth", "sat_excess", "brightness",
@@ -100,16 +97,14 @@ def curve_features(gray: np.ndarray, color: np.ndarray | None, wire: Wire2D,
     ys = (q[:, 1:2] + nrm[:, 1:2] * offs[None]).astype(np.float32)
     g = cv2.remap(gray, xs, ys, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
                   ).astype(np.float32)
-    # each profile's polarity (one for the whole curve unless it was joined across a
-    # change of background), as a column: (n, 1)
-    sign = np.where(point_polarity(wire, len(q)) > 0, 1.0, -1.0).astype(np.float32)[:, None]
+    sign = 1.0 if wire.polarity > 0 else -1.0
     core = np.abs(offs) <= r_core
     left = (offs < -(width / 2 + 2)) & (offs >= -r_side)
     right = (offs > width / 2 + 2) & (offs <= r_side)
     outer = np.abs(offs) > r_side
-    centre = (g[:, core] * sign).max(axis=1) * sign[:, 0]
+    centre = (g[:, core] * sign).max(axis=1) * sign
     gl, gr = np.median(g[:, left], axis=1), np.median(g[:, right], axis=1)
-    contrast_i = (centre - 0.5 * (gl + gr)) * sign[:, 0]
+    contrast_i = (centre - 0.5 * (gl + gr)) * sign
     noise_i = 0.5 * (g[:, left].std(axis=1) + g[:, right].std(axis=1)) + 1.0
     step_i = np.abs(gl - gr)
     # width at half contrast, per profile, from the signed profile above the side level
@@ -129,7 +124,7 @@ def curve_features(gray: np.ndarray, color: np.ndarray | None, wire: Wire2D,
     w_a = np.median(width_i[:third]) + 0.5
     w_b = np.median(width_i[-third:]) + 0.5  # + 0.5 px: a 1 px wire's width is not noise
     outer_level = np.median(g[:, outer], axis=1)
-    outer_ratio = float(np.median((centre - outer_level) * sign[:, 0] / np.maximum(
+    outer_ratio = float(np.median((centre - outer_level) * sign / np.maximum(
         np.abs(contrast_i), 1.0)))
     if color is not None and color.ndim == 3:
         s = _saturation(cv2.remap(color, xs, ys, cv2.INTER_LINEAR,

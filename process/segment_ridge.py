@@ -22,7 +22,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from .wires2d import Wire2D, Wires2D, border_ends, normals_of, point_polarity
+from .wires2d import Wire2D, Wires2D, border_ends, normals_of
 
 CANDIDATES_PER_WIRE = 2  # the classifier sees up to twice as many curves as are reported
 
@@ -60,19 +60,6 @@ class RidgeConfig:
     # off; shipped 50/66, 16 off); of the 4 cables border_chord_length brings onto a
     # candidate it keeps 1 (TTPLA stubs stop short of their insulator at 1600 px)
     border_stub_at_obstacle: bool = False
-    # False: a curve keeps one polarity (pieces of opposite polarity are never joined).
-    # True: pieces of one wire that growing left apart join whatever their polarity (a
-    # sunlit cable is brighter than the dark grass it crosses and darker than the bright
-    # road beyond: one wire, two polarities); the curve keeps each point's own polarity
-    # (``wires2d.point_polarity``) for the full-size refit and the features, and reports
-    # the polarity of most of its length. Only whole curves join, never overlapping ones,
-    # so a line's opposite-polarity side lobes (parallel, all along it) stay apart.
-    # It also drops side lobes first (``_side_lobes``): the Hessian of a line has lobes of
-    # the other sign either side of it (45 % of its peak for a Gaussian profile, more for
-    # a flat one) that line up with the other polarity's half of such a cable and, grown
-    # with it, leave both halves too ragged to pass (synthetic: no candidate on the cable)
-    # Measured by bench/segmentation.py --detector-cv (DETECTOR_GRID "mixed polarity")
-    merge_across_polarity: bool = False
     min_coverage: float = 0.35  # detected length over extent
     max_residual_px: float = 1.5
     max_wires: int = 40
@@ -316,15 +303,9 @@ def _curve_xy(curve: dict, u: np.ndarray, v: np.ndarray, origin: np.ndarray
     return (curve["pts"] - origin) @ u, (curve["pts"] - origin) @ v
 
 
-def _majority_sign(signed: np.ndarray) -> int:
-    """The polarity of most of a curve's points (+1 on a tie)."""
-    return 1 if int(np.sum(np.sign(signed))) >= 0 else -1
-
-
 def _merge_curves(curves: list[dict], diag: float, cfg: RidgeConfig) -> list[dict]:
-    """Join pieces of one wire that growing left apart: same polarity (any, with
-    ``cfg.merge_across_polarity``), little overlap along the wire, and together still one
-    smooth curve."""
+    """Join pieces of one wire that growing left apart: same polarity, little overlap
+    along the wire, and together still one smooth curve."""
     def extent(c: dict) -> float:
         x = (c["pts"] - c["origin"]) @ c["u"]
         return float(x.max() - x.min())
@@ -339,8 +320,7 @@ def _merge_curves(curves: list[dict], diag: float, cfg: RidgeConfig) -> list[dic
             xa, _ = _curve_xy(a, a["u"], a["v"], a["origin"])
             for j in range(i + 1, len(curves)):
                 b = curves[j]
-                if (b["polarity"] != a["polarity"] and not cfg.merge_across_polarity) or \
-                        abs(b["u"] @ a["u"]) < 0.97:
+                if b["polarity"] != a["polarity"] or abs(b["u"] @ a["u"]) < 0.97:
                     continue
                 xb, yb = _curve_xy(b, a["u"], a["v"], a["origin"])
                 overlap = min(xa.max(), xb.max()) - max(xa.min(), xb.min())
@@ -358,11 +338,9 @@ def _merge_curves(curves: list[dict], diag: float, cfg: RidgeConfig) -> list[dic
                 if np.sqrt(np.mean(res**2)) > cfg.max_residual_px or np.percentile(res, 95) > \
                         2 * cfg.max_residual_px:
                     continue
-                signed = np.concatenate([a["strength"], b["strength"]])
-                curves[i] = {**a, "pts": pts, "strength": signed,
-                             "sigma": np.concatenate([a["sigma"], b["sigma"]]),
-                             "polarity": a["polarity"] if b["polarity"] == a["polarity"]
-                             else _majority_sign(signed)}
+                curves[i] = {**a, "pts": pts,
+                             "strength": np.concatenate([a["strength"], b["strength"]]),
+                             "sigma": np.concatenate([a["sigma"], b["sigma"]])}
                 del curves[j]
                 merged = True
                 break
@@ -376,8 +354,7 @@ def _to_wire(curve: dict, diag: float, thr: float, cfg: RidgeConfig, shape: tupl
     u, v, origin = curve["u"], curve["v"], curve["origin"]
     x = (curve["pts"] - origin) @ u
     y = (curve["pts"] - origin) @ v
-    signed = curve["strength"]
-    strength = np.abs(signed)
+    strength = np.abs(curve["strength"])
     extent = float(x.max() - x.min())
     if extent < cfg.min_length_frac * _reach_px(x, origin, u, diag, cfg, shape):
         return None
@@ -385,7 +362,7 @@ def _to_wire(curve: dict, diag: float, thr: float, cfg: RidgeConfig, shape: tupl
     resid = y - np.polyval(coef, x)
     for _ in range(2):  # drop points off the curve, refit
         keep = np.abs(resid) < max(2.5, 3 * np.median(np.abs(resid)) * 1.4826)
-        x, y, strength, signed = x[keep], y[keep], strength[keep], signed[keep]
+        x, y, strength = x[keep], y[keep], strength[keep]
         coef = _fit(x, y, strength, len(coef) - 1)
         resid = y - np.polyval(coef, x)
     rms = float(np.sqrt(np.mean(resid**2)))
@@ -410,9 +387,6 @@ def _to_wire(curve: dict, diag: float, thr: float, cfg: RidgeConfig, shape: tupl
     pts = pts[inside]
     if len(pts) < 2:
         return None
-    signs = np.sign(signed)
-    if signs.min() != signs.max():  # merged across a change of background: per point
-        extra["polarity_px"] = _bin_polarity(xb - lo, signs, len(grid))[inside]
     # how many of its two ends lie where the frame cuts the ridge kernel (3 x its widest
     # sigma from the border, as _reach_px): a cable crosses the frame or ends at its
     # support; a painted dash or a kerb's end lies inside the frame
@@ -421,23 +395,7 @@ def _to_wire(curve: dict, diag: float, thr: float, cfg: RidgeConfig, shape: tupl
     conf = float(np.clip(coverage, 0, 1) * min(1.0, extent / (0.5 * diag)) *
                  (1 - np.exp(-contrast / 2)) * np.exp(-rms / 2))
     width = float(max(1.0, 2 * np.sqrt(3) * np.median(curve["sigma"]) * 0.6))
-    polarity = int(curve["polarity"]) if "polarity_px" not in extra else \
-        _majority_sign(extra["polarity_px"])
-    return Wire2D(0, pts, normals_of(pts), conf, width, polarity, extra)
-
-
-def _bin_polarity(bins: np.ndarray, signs: np.ndarray, n: int) -> np.ndarray:
-    """Per 1 px bin along a curve: the sign most of its points have; a bin with no point
-    takes its nearest bin's (int8)."""
-    vote = np.bincount(bins, weights=signs, minlength=n)
-    have = np.flatnonzero(np.bincount(bins, minlength=n) > 0)
-    sign_of = np.where(vote[have] >= 0, 1, -1).astype(np.int8)
-    idx = np.arange(n)
-    pos = np.searchsorted(have, idx)
-    right = np.clip(pos, 0, len(have) - 1)
-    left = np.clip(pos - 1, 0, len(have) - 1)
-    nearest = np.where(np.abs(idx - have[left]) <= np.abs(have[right] - idx), left, right)
-    return sign_of[nearest]
+    return Wire2D(0, pts, normals_of(pts), conf, width, int(curve["polarity"]), extra)
 
 
 def _reach_px(x: np.ndarray, origin: np.ndarray, u: np.ndarray, diag: float,
@@ -574,14 +532,11 @@ def segment_ridge(gray: np.ndarray, cfg: RidgeConfig = RidgeConfig(),
         gray_f = gray.astype(np.float32) if found.wires else gray  # once, not per curve
         for wi in found.wires:
             pts = _resample((wi.points_px + 0.5) * [sx, sy] - 0.5, 2.0)
-            signs = point_polarity(wi, len(pts))
-            pts, width, kept = _refine(gray_f, pts, signs,
-                                       cfg.refine_radius_px * 0.5 * (sx + sy) / 2 + 1.0)
+            pts, width = _refine(gray_f, pts, wi.polarity,
+                                 cfg.refine_radius_px * 0.5 * (sx + sy) / 2 + 1.0)
             if len(pts) < 2:
                 continue
             extra = {**wi.extra, "rms_px": wi.extra.get("rms_px", 0.0) * sx}
-            if "polarity_px" in extra:
-                extra["polarity_px"] = signs[kept]
             wires.append(Wire2D(wi.id, pts, normals_of(pts), wi.confidence,
                                 width if width > 0 else wi.width_px * sx, wi.polarity, extra))
     wires = _classify(gray, color, wires, cfg)
@@ -627,12 +582,11 @@ def _resample(pts: np.ndarray, step: float) -> np.ndarray:
     return np.column_stack([np.interp(t, s, pts[:, 0]), np.interp(t, s, pts[:, 1])])
 
 
-def _refine(gray: np.ndarray, pts: np.ndarray, polarity: int | np.ndarray, radius: float
-            ) -> tuple[np.ndarray, float, np.ndarray]:
+def _refine(gray: np.ndarray, pts: np.ndarray, polarity: int, radius: float
+            ) -> tuple[np.ndarray, float]:
     """Re-centre a polyline on the full-size photo: the extremum of the smoothed intensity
-    profile across the wire (sub-pixel), point by point (``polarity``: the curve's, or
-    one per point); points with no clear extremum are dropped. Also returns the median
-    width at half contrast and which points were kept."""
+    profile across the wire (sub-pixel), point by point; points with no clear extremum
+    are dropped. Also returns the median width at half contrast."""
     normals = normals_of(pts, smooth=8)
     r = int(np.ceil(radius))
     offs = np.arange(-r - 3, r + 4, dtype=np.float32)
@@ -642,8 +596,7 @@ def _refine(gray: np.ndarray, pts: np.ndarray, polarity: int | np.ndarray, radiu
                      cv2.INTER_LINEAR,
                      borderMode=cv2.BORDER_REPLICATE)
     prof = cv2.GaussianBlur(prof, (0, 0), sigmaX=0.8, sigmaY=0.01)
-    pol = np.where(np.broadcast_to(np.asarray(polarity), (len(pts),)) > 0, 1.0, -1.0)
-    sig = prof * pol[:, None].astype(np.float32)  # the wire is the maximum of `sig`
+    sig = prof * np.float32(1 if polarity > 0 else -1)  # the wire is the maximum of `sig`
     inner = slice(3, 3 + 2 * r + 1)
     k = np.argmax(sig[:, inner], axis=1) + 3
     rows = np.arange(len(pts))
@@ -658,27 +611,7 @@ def _refine(gray: np.ndarray, pts: np.ndarray, polarity: int | np.ndarray, radiu
     width = float(np.median(half[ok].sum(axis=1))) if ok.any() else 0.0
     centre = offs[k] + delta
     out = pts + normals * centre[:, None]
-    return out[ok], width, ok
-
-
-def _side_lobes(resp: np.ndarray, nx: np.ndarray, ny: np.ndarray, sig: np.ndarray,
-                pts: np.ndarray, iy: np.ndarray, ix: np.ndarray) -> np.ndarray:
-    """Centre points that are a side lobe of a stronger line of the other sign beside them:
-    within 2.5 x their scale across (a Gaussian line's lobes lie at sqrt(3) x its blurred
-    width, 1.7-2.5 x the scale that finds it), a response of the other sign that is
-    larger. A line's own centre is never one (its lobes are weaker than it)."""
-    h, w = resp.shape
-    r = resp[iy, ix]
-    n = np.column_stack([nx[iy, ix], ny[iy, ix]])
-    reach = 2.5 * sig[iy, ix]
-    lobe = np.zeros(len(r), bool)
-    for k in range(1, int(np.ceil(reach.max(initial=0.0))) + 1):
-        use = reach >= k
-        for side in (-1.0, 1.0):
-            q = np.rint(pts + side * k * n).astype(np.int64)  # the nearest pixel's
-            other = resp[np.clip(q[:, 1], 0, h - 1), np.clip(q[:, 0], 0, w - 1)]
-            lobe |= use & (np.sign(other) == -np.sign(r)) & (np.abs(other) > np.abs(r))
-    return lobe
+    return out[ok], width
 
 
 def _local_relative(abs_resp: np.ndarray, iy: np.ndarray, ix: np.ndarray, diag: float,
@@ -695,9 +628,6 @@ def _detect(gray: np.ndarray, cfg: RidgeConfig) -> Wires2D:
     diag = float(np.hypot(h, w))
     resp, nx, ny, sig = ridge_response(gray, cfg)
     pts, iy, ix = _centre_points(resp, nx, ny)
-    if cfg.merge_across_polarity and len(iy):
-        real = ~_side_lobes(resp, nx, ny, sig, pts, iy, ix)
-        pts, iy, ix = pts[real], iy[real], ix[real]
     strength = resp[iy, ix]
     mag = np.abs(strength)
     if len(mag) == 0:

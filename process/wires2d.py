@@ -60,27 +60,6 @@ class Wires2D:
         return out
 
 
-def point_polarity(wire: Wire2D, n: int | None = None) -> np.ndarray:
-    """The curve's polarity point by point (+1 brighter, -1 darker than its background),
-    at its ``points_px`` or, with ``n``, at ``n`` points evenly spaced along it.
-
-    A wire keeps one polarity while its background keeps one brightness; a curve merged
-    across a change of background (a sunlit cable from dark grass onto bright road,
-    ``RidgeConfig.merge_across_polarity``) carries its per-point signs in
-    ``extra["polarity_px"]``; any other curve has ``polarity`` everywhere."""
-    signs = wire.extra.get("polarity_px")
-    pts = np.asarray(wire.points_px, float)
-    if signs is None or len(signs) != len(pts):
-        return np.full(len(pts) if n is None else n, wire.polarity, np.int8)
-    signs = np.asarray(signs, np.int8)
-    if n is None:
-        return signs
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
-    t = np.linspace(0.0, s[-1], n)
-    idx = np.clip(np.searchsorted(s, t), 0, len(s) - 1)
-    return signs[idx]
-
-
 def border_ends(points_px: np.ndarray, width: int, height: int, near_px: float) -> float:
     """The fraction of a polyline's two ends within ``near_px`` of the frame's border (a
     cable crosses the frame or ends at its support; a painted dash ends inside it)."""

@@ -237,51 +237,6 @@ def test_a_stub_from_the_frame_is_kept_where_it_ends_at_an_insulator() -> None:
     assert not any(abs(x - 1199) < 3 for x in found), found
 
 
-def _cable_over_two_grounds(w: int, h: int) -> np.ndarray:
-    """A cable of one grey (150) across dark ground (100, left half) onto bright ground
-    (200, right half): brighter than its background on the left, darker on the right."""
-    rng = np.random.default_rng(7)
-    img = np.where(np.arange(w)[None, :] < w // 2, 100.0, 200.0) + rng.normal(0, 2, (h, w))
-    y0 = h // 3
-    img[y0 - 1:y0 + 2, :] = 150.0 + rng.normal(0, 2, (3, w))
-    return cv2.GaussianBlur(np.clip(img, 0, 255), (0, 0), 0.8).astype(np.uint8)
-
-
-@pytest.mark.parametrize("size", [(1200, 700), (2400, 1400)])  # detected at full size; reduced
-def test_a_cable_crossing_from_dark_onto_bright_ground_is_one_curve(size) -> None:
-    """With ``merge_across_polarity`` the cable is one candidate from edge to edge whose
-    points keep their own polarity (bright on the left, dark on the right), centred
-    within 1 px at full size and measured with positive contrast along its whole length;
-    without it no candidate covers more than ~half of it."""
-    from process.seg_features import curve_features
-    from process.segment_ridge import RidgeConfig, segment_ridge
-    from process.wires2d import point_polarity
-
-    w, h = size
-    gray = _cable_over_two_grounds(w, h)
-    y0 = h // 3
-
-    def on_cable(cfg: RidgeConfig) -> list:
-        return [wi for wi in segment_ridge(gray, cfg).wires
-                if np.median(np.abs(wi.points_px[:, 1] - y0)) < 2.0]
-
-    merged = on_cable(RidgeConfig(min_confidence=0.0, classify=False,
-                                  merge_across_polarity=True))
-    longest = max(merged, key=lambda wi: np.ptp(wi.points_px[:, 0]))
-    assert np.ptp(longest.points_px[:, 0]) > 0.9 * w
-    assert np.max(np.abs(longest.points_px[:, 1] - y0)) < 1.0
-    signs = point_polarity(longest)
-    left = longest.points_px[:, 0] < 0.4 * w
-    right = longest.points_px[:, 0] > 0.6 * w
-    assert (signs[left] > 0).mean() > 0.95 and (signs[right] < 0).mean() > 0.95
-    f = curve_features(gray, None, longest, [longest], longest.extra)
-    assert f["steady"] > 0.8 and f["contrast"] > 0.1, f
-    assert f["border_ends"] == 1.0
-    single = on_cable(RidgeConfig(min_confidence=0.0, classify=False))
-    assert all(np.ptp(wi.points_px[:, 0]) < 0.6 * w for wi in single)
-    assert all("polarity_px" not in wi.extra for wi in single)
-
-
 def test_border_ends_counts_the_ends_at_the_frame() -> None:
     """A line across the frame has both ends at its border, a dash inside it none, a
     stub from the left edge one of two (``border_ends`` 1, 0, 0.5)."""
