@@ -22,7 +22,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .camera_model import CameraModel, Pose
 from .group_moves import move_to_better_groups
@@ -205,9 +204,8 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
     grazing = bool(dists[0] < 0)
     cast_all = [[r.on(base + d, camera.focal_px, grazing) for d in dists] for r in rays]
     cast_sz = [[None if cc is None else cc.sz for cc in row] for row in cast_all]
-    trees = _LazyTrees(cast_sz)
 
-    cost, evaluated = _sweep_costs(curves, cast_all, trees, tol, cfg)
+    cost, evaluated = _sweep_costs(curves, cast_all, tol, cfg)
     # the sweep's planes lie ~10 % of the depth apart: a pair of one wire seen over a long
     # baseline agrees only near its own plane and scores several px on the planes either
     # side of it, while two different wires seen from neighbouring photos can agree on some
@@ -259,23 +257,8 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
     return out
 
 
-class _LazyTrees:
-    """cKDTree of a cast curve on a plane, built when a pair first needs it (most pairs
-    are settled by their extents on the plane alone)."""
-
-    def __init__(self, cast_sz) -> None:
-        self.cast_sz = cast_sz
-        self.built: dict[tuple[int, int], cKDTree] = {}
-
-    def __getitem__(self, ik: tuple[int, int]) -> cKDTree | None:
-        if ik not in self.built:
-            sz = self.cast_sz[ik[0]][ik[1]]
-            self.built[ik] = cKDTree(sz) if sz is not None else None
-        return self.built[ik]
-
-
-def _sweep_costs(curves: list[Curve], cast_all, trees: _LazyTrees, tol: float,
-                 cfg: AssociationConfig) -> tuple[np.ndarray, int]:
+def _sweep_costs(curves: list[Curve], cast_all, tol: float, cfg: AssociationConfig
+                 ) -> tuple[np.ndarray, int]:
     """Every pair's agreement (px) on every plane of the sweep, and how many (pair, plane)
     medians were measured. A pair is measured on a plane only where its two cast curves
     could agree there: they overlap along the wire by ``min_overlap`` (else inf, as the
@@ -322,31 +305,30 @@ def _sweep_costs(curves: list[Curve], cast_all, trees: _LazyTrees, tol: float,
         return cost, 0
     A_, B_, K_ = (np.concatenate(v) for v in zip(*to_measure))
     evaluated = len(A_)
-    if grazing:  # px across each ray: pair by pair, with the trees' nearest points
-        for a, b, k in zip(A_.tolist(), B_.tolist(), K_.tolist()):
-            cost[a, b, k] = cost[b, a, k] = _pair_cost(
-                cast_all[a][k], trees[b, k], cast_all[b][k], trees[a, k], cfg,
-                overlap_checked=True)
-        return cost, evaluated
-    # a pass: px per m at the plane's distance, every pair of a plane in one batch
+    # every pair of a plane in one batch
     for k in np.unique(K_).tolist():
         sel = np.flatnonzero(K_ == k)
         a, b = A_[sel], B_[sel]
         on_k = np.unique(np.concatenate([a, b]))
         entry = np.full(n, -1)
         entry[on_k] = np.arange(len(on_k))
-        med = SortedCasts([cast_all[i][k].sz for i in on_k.tolist()]).medians(
-            entry[a], entry[b], need)
-        at = np.array([cast_all[i][k].at_depth if cast_all[i][k] is not None else np.nan
-                       for i in range(n)])
-        # as _pair_cost: the median, halved, times the two photos' px per m summed
-        cost[a, b, k] = cost[b, a, k] = med * 0.5 * (at[a] + at[b])
+        casts = [cast_all[i][k] for i in on_k.tolist()]
+        if grazing:  # px across each ray over its range
+            cost[a, b, k] = cost[b, a, k] = SortedCasts(
+                [c.sz for c in casts], [(c.u, c.k) for c in casts], casts[0].along
+            ).medians(entry[a], entry[b], need)
+            continue
+        med = SortedCasts([c.sz for c in casts]).medians(entry[a], entry[b], need)
+        at = np.array([c.at_depth for c in casts])
+        # a pass: the median, halved, times the two photos' px per m summed
+        cost[a, b, k] = cost[b, a, k] = med * 0.5 * (at[entry[a]] + at[entry[b]])
     return cost, evaluated
 
 
 class _Cast:
     """A curve's rays on one plane: in-plane points (s, z) in m, and what turns an in-plane
-    displacement into px in its photo."""
+    displacement into px in its photo (``sorted_nearest``: px per m at the plane's
+    distance on a pass, else across each ray)."""
 
     def __init__(self, sz: np.ndarray, unit_rays: np.ndarray, px_per_m: np.ndarray,
                  along: np.ndarray, at_depth_px_per_m: float | None = None) -> None:
@@ -365,17 +347,6 @@ class _Cast:
         with np.errstate(invalid="ignore", divide="ignore"):
             w = np.where(m_len > 1e-9, np.abs(m[:, 2]) / m_len, 0.0) * px_per_m
         self.px_per_m_min = float(w.min()) if len(w) else 0.0
-
-    def px(self, idx: np.ndarray, d_sz: np.ndarray) -> np.ndarray:
-        """px in this curve's photo of in-plane displacements ``d_sz`` at points ``idx``:
-        the displacement's part across each ray over its range (the rays of a flight
-        that looks along the wires graze the planes: one px there spans metres along the
-        ray, and the old px-per-metre at the plane's distance counted each of them)."""
-        v = d_sz[:, :1] * self.along[None] + d_sz[:, 1:] * np.array([0.0, 0.0, 1.0])[None]
-        u = self.u[idx]
-        dot = np.einsum("ij,ij->i", v, u)
-        perp = np.sqrt(np.maximum(np.einsum("ij,ij->i", v, v) - dot * dot, 0.0))
-        return self.k[idx] * perp
 
 
 class _WorldRays:
@@ -429,46 +400,11 @@ def sweep_offsets(camera_offsets_m: np.ndarray, near_m: float, far_m: float, ste
     return np.concatenate([-ahead[::-1], middle, ahead])
 
 
-def _pair_cost(ca: _Cast | None, tree_b, cb: _Cast | None, tree_a, cfg: AssociationConfig,
-               overlap_checked: bool = False) -> float:
-    """Median disagreement (px, each point in its own photo) between two cast curves over
-    the part where both exist."""
-    if ca is None or cb is None:
-        return np.inf
-    sz_a, sz_b = ca.sz, cb.sz
-    if not overlap_checked and _overlap(sz_a, sz_b) < max(cfg.min_overlap, 1e-12):
-        return np.inf
-    lo, hi = max(sz_a[:, 0].min(), sz_b[:, 0].min()), min(sz_a[:, 0].max(), sz_b[:, 0].max())
-    ia = np.flatnonzero((sz_a[:, 0] >= lo) & (sz_a[:, 0] <= hi))
-    ib = np.flatnonzero((sz_b[:, 0] >= lo) & (sz_b[:, 0] <= hi))
-    if len(ia) < 3 or len(ib) < 3:
-        return np.inf
-    da, na = tree_b.query(sz_a[ia])
-    db, nb = tree_a.query(sz_b[ib])
-    if ca.at_depth is not None and cb.at_depth is not None:
-        return float(np.median(np.concatenate([da, db]))) * 0.5 * (ca.at_depth + cb.at_depth)
-    return float(np.median(np.concatenate([ca.px(ia, sz_b[na] - sz_a[ia]),
-                                           cb.px(ib, sz_a[nb] - sz_b[ib])])))
-
-
 def _pair_px_on_planes(rays: list[_WorldRays], camera: CameraModel, cfg: AssociationConfig,
                        grazing: bool):
-    """``pair_px(a, b, offsets)``: each pair's agreement (px, ``_pair_cost``) with both
-    curves cast on the plane at its offset. A pass: all pairs in one compiled call; a
-    flight that crosses the planes (px across each ray): pair by pair, with the trees."""
-    if grazing:
-        def pair_px(a, b, offsets) -> np.ndarray:
-            offsets = np.asarray(offsets, float)
-            if len(a) > 1 and np.all(offsets == offsets[0]):  # one plane: cast each once
-                on = {i: rays[i].on(float(offsets[0]), camera.focal_px, True)
-                      for i in set(a.tolist()) | set(b.tolist())}
-                trees = {i: cKDTree(c.sz) for i, c in on.items() if c is not None}
-                return np.array([_pair_cost(on[i], trees.get(j), on[j], trees.get(i), cfg)
-                                 for i, j in zip(a.tolist(), b.tolist())])
-            return np.array([_cast_pair_cost(rays[i], rays[j], float(o), camera, cfg, True)
-                             for i, j, o in zip(a, b, offsets)])
-        return pair_px
-    world = CurveRays(rays)
+    """``pair_px(a, b, offsets)``: each pair's agreement (px, ``sorted_nearest``) with
+    both curves cast on the plane at its offset, all pairs in one compiled call."""
+    world = CurveRays(rays, grazing)
     need = max(cfg.min_overlap, 1e-12)
     return lambda a, b, offsets: world.pair_px(a, b, offsets, camera.focal_px, need)
 
@@ -522,16 +458,6 @@ def _refined_best(curves: list[Curve], cost: np.ndarray, dists: np.ndarray, plan
     return best
 
 
-def _cast_pair_cost(ra: _WorldRays, rb: _WorldRays, offset: float, camera: CameraModel,
-                    cfg: AssociationConfig, grazing: bool) -> float:
-    """One pair's agreement (px) on the plane at ``offset``."""
-    ca = ra.on(offset, camera.focal_px, grazing)
-    cb = rb.on(offset, camera.focal_px, grazing)
-    if ca is None or cb is None:
-        return np.inf
-    return _pair_cost(ca, cKDTree(cb.sz), cb, cKDTree(ca.sz), cfg)
-
-
 def _group(curves: list[Curve], cost: np.ndarray, cast_sz, tol: float,
            best: np.ndarray | None = None) -> list[list[int]]:
     """Greedy grouping, best pairs first; a group must agree on one common plane."""
@@ -571,11 +497,12 @@ def _reassign(curves: list[Curve], groups: list[list[int]], best: np.ndarray,
     turned them 20 deg off the line)."""
     groups = [list(g) for g in groups]
     mid = cost.shape[2] // 2
+    seq = np.array([cv.seq for cv in curves])
 
     def agreement(i: int, gi: int, without: int | None = None) -> float:
-        v = [best[i, j] for j in groups[gi] if j != i and curves[j].seq != curves[i].seq
-             and np.isfinite(best[i, j])]
-        return float(np.median(v)) if v else np.inf
+        g = np.array(groups[gi], int)
+        v = best[i, g]
+        return _median(v[(g != i) & (seq[g] != seq[i]) & np.isfinite(v)])
 
     def candidates(gi: int) -> list[int]:
         return [h for h in range(len(groups)) if h != gi and len(groups[h]) >= 2]
@@ -598,17 +525,18 @@ def _reassign(curves: list[Curve], groups: list[list[int]], best: np.ndarray,
 def _compatible(G: list[int], curves, cost, cast_sz, tol, mid) -> bool:
     """One photo at most once (or in pieces side by side), and one plane on which every
     overlapping pair agrees."""
-    pairs = []
-    for i, a in enumerate(G):
-        for b in G[i + 1:]:
-            if curves[a].seq == curves[b].seq:
-                if _side_by_side(cast_sz, a, b, mid) > 0.1:
-                    return False  # one photo, two curves side by side: two wires
-            elif np.isfinite(cost[a, b]).any():
-                pairs.append(cost[a, b])
-    if not pairs:
+    g = np.array(G, int)
+    x, y = np.triu_indices(len(g), 1)
+    a, b = g[x], g[y]
+    seq = np.array([curves[i].seq for i in G])
+    same = seq[x] == seq[y]
+    for i, j in zip(a[same].tolist(), b[same].tolist()):
+        if _side_by_side(cast_sz, i, j, mid) > 0.1:
+            return False  # one photo, two curves side by side: two wires
+    P = cost[a[~same], b[~same]]  # (pairs, sweep), in the order of the pairs in G
+    P = P[np.isfinite(P).any(axis=1)]
+    if not len(P):
         return True
-    P = np.array(pairs)  # (pairs, sweep)
     worst = np.where(np.isfinite(P), P, 0.0).max(axis=0)
     mean = _mean_finite(P)
     ok = (worst < 2 * tol) & (mean < tol)
@@ -651,6 +579,19 @@ def _refine_min(x: np.ndarray, y: np.ndarray) -> float:
             u = float(np.clip(-c[1] / (2 * c[0]), lx.min(), lx.max()))
             return sgn * float(np.exp(u)) if one_side else u
     return float(x[k])
+
+
+def _median(v: np.ndarray) -> float:
+    """``np.median`` of a finite 1-D array (inf when empty), without its wrappers (the
+    same value: the middle element, or the two middle ones summed and halved)."""
+    m = len(v)
+    if not m:
+        return np.inf
+    h = m // 2
+    if m % 2:
+        return float(np.partition(v, h)[h])
+    part = np.partition(v, (h - 1, h))
+    return float((part[h - 1] + part[h]) / 2.0)
 
 
 def _mean_finite(P: np.ndarray) -> np.ndarray:
