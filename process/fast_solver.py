@@ -133,6 +133,15 @@ def initial_catenary(p: Problem, state: State, track_index: int) -> Catenary:
     return parabola_catenary(sz[:, 0], sz[:, 1])
 
 
+# the catenary parameter a (m) is solved as log a, held to [1 m, 1e9 m]: past 1e9 m a wire
+# is straight (its sag over the longest span the scene family draws, 450 m, is
+# s^2 / 8a = 2.5e-5 m), below 1 m it is no wire (the family's tightest, 12 m of sag over
+# 60 m, has a = 37 m). Unbounded, a track of a 14-photo span job of corridor-30 ran a to 0
+# and another to inf (exp overflow), and the next step started from non-finite residuals
+# and crashed (2026-12-16)
+LOG_A_MIN, LOG_A_MAX = 0.0, float(np.log(1e9))
+
+
 class _Layout:
     """Where each unknown sits in the parameter vector."""
 
@@ -152,7 +161,8 @@ class _Layout:
             dw = dc = np.zeros((p.n_cams, 3))
         state = apply_increments(p, dw, dc, p.phi0 + x[self.phi],
                                  p.offsets0 + x[self.off:self.cat])
-        cats = [Catenary(float(np.exp(x[self.cat + 3 * i + 2])), float(x[self.cat + 3 * i]),
+        cats = [Catenary(float(np.exp(np.clip(x[self.cat + 3 * i + 2], LOG_A_MIN, LOG_A_MAX))),
+                         float(x[self.cat + 3 * i]),
                          float(x[self.cat + 3 * i + 1])) for i in range(len(p.tracks))]
         return state, cats
 
@@ -220,7 +230,9 @@ def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | No
     x0 = np.zeros(lay.n)
     for i in range(len(p.tracks)):
         cat = warm.catenaries[i] if warm else initial_catenary(p, state0, i)
-        x0[lay.cat + 3 * i: lay.cat + 3 * i + 3] = (cat.s0_m, cat.z0_m, np.log(cat.a_m))
+        x0[lay.cat + 3 * i: lay.cat + 3 * i + 3] = (cat.s0_m, cat.z0_m,
+                                                    np.clip(np.log(cat.a_m), LOG_A_MIN,
+                                                            LOG_A_MAX))
     if warm:
         x0[lay.phi] = warm.state.phi - p.phi0
         x0[lay.off:lay.cat] = warm.state.offsets - p.offsets0

@@ -109,3 +109,27 @@ def test_marginalised_points_match_their_reprojection_error() -> None:
         # the moves raise the error by hundreds to thousands of sigma^2 (not noise)
         assert exact > 100, exact
         assert abs(quad - exact) < 0.01 * exact, (size, quad, exact)  # measured 0.002-0.06 %
+
+
+def test_a_runaway_catenary_does_not_stop_the_solve() -> None:
+    """A straight track runs its catenary's a to infinity, a kinked one to 0 (corridor-30's
+    span job of 14 photos: a = 0 and a = inf after the planes stage, and the next stage
+    began on non-finite residuals: 'Residuals are not finite in the initial point'). A
+    warm start with such catenaries must still solve, its a held to [1 m, 1e9 m]."""
+    from dataclasses import replace
+
+    from process.catenary import Catenary
+    from process.fast_solver import LOG_A_MAX, LOG_A_MIN, _solve
+
+    cam, poses, segs, truth_of, world = photos("drone-3wire", noise_px=0.25)
+    assoc = associate(sample_curves(segs, cam, AssociationConfig()), poses, cam, None)
+    problem = build_problem(cam, poses, assoc, {}, None)
+    cfg = FastConfig(refine_cameras=False)
+    first = solve_fast(problem, cfg)
+    cats = list(first.catenaries)
+    cats[0] = Catenary(float("inf"), cats[0].s0_m, cats[0].z0_m)
+    cats[-1] = Catenary(0.0, cats[-1].s0_m, cats[-1].z0_m)
+    sol = _solve(problem, cfg, None, replace(first, catenaries=cats), ("soft_l1", 3.0))
+    assert all(np.isfinite([c.a_m, c.s0_m, c.z0_m]).all() for c in sol.catenaries)
+    assert all(np.exp(LOG_A_MIN) <= c.a_m <= np.exp(LOG_A_MAX) for c in sol.catenaries)
+    assert np.isfinite(sol.wire_residuals_px).all()
