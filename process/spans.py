@@ -116,6 +116,14 @@ def run_span_job(index: int, log_path: str, seqs: list[int], out_dir: str,
     except WirescanError as exc:
         write_failure_report(out, record, exc, cfg, opts.report_assets)
         return {"index": index, "error": str(exc), "seconds": time.monotonic() - t0}
+    except Exception as exc:  # a bug in one span loses that span, not the others' wires
+        import traceback
+
+        (out / "traceback.txt").write_text(traceback.format_exc())
+        err = ProcessError(f"internal error in span job {index}: {type(exc).__name__}: "
+                           f"{exc} (traceback in {out / 'traceback.txt'})")
+        write_failure_report(out, record, err, cfg, opts.report_assets)
+        return {"index": index, "error": str(err), "seconds": time.monotonic() - t0}
 
 
 # ---- on the client ------------------------------------------------------------------

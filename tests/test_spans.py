@@ -258,3 +258,23 @@ def test_merged_supports_once_each() -> None:
         (0.0, 40), (121.5, 30), (240.0, 20)]
     assert "3 support(s)" in _supports_words(line)
     assert "No support" in _supports_words(merge_supports([None]))
+
+
+def test_a_bug_in_one_span_job_is_that_job_s_error(tmp_path, monkeypatch) -> None:
+    """An exception that is not the user's (a bug) in one span job ends that job with its
+    error and traceback file, so the other jobs' wires still merge (it had ended the
+    whole run in 'internal error', the finished jobs' wires with it)."""
+    import process.reconstruct
+    from process.outputs import OutputOptions
+    from process.reconstruct import ProcessConfig
+    from process.spans import run_span_job
+
+    def broken(*args, **kwargs):
+        raise ValueError("Residuals are not finite in the initial point.")
+
+    monkeypatch.setattr(process.reconstruct, "reconstruct", broken)
+    r = run_span_job(2, str(tmp_path / "flight.mcap"), [0, 1], str(tmp_path / "span-2"),
+                     ProcessConfig(), OutputOptions())
+    assert r["index"] == 2 and "internal error in span job 2: ValueError" in r["error"]
+    assert "Residuals are not finite" in (tmp_path / "span-2" / "traceback.txt").read_text()
+    assert (tmp_path / "span-2" / "report.html").is_file()
