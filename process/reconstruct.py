@@ -32,6 +32,7 @@ from .segment_ridge import RidgeConfig
 from .sfm import SfmConfig, SfmError, SfmResult, image_name, restricted, run_sfm
 from .span_cut import split_at_supports
 from .threads import Background, limit_blas_threads
+from .track_merge import Fitted, merge_same_wire
 from .wire_fit import WireResult, fit_wire, height_above_ground
 from .wires2d import Wires2D
 
@@ -585,13 +586,8 @@ def _drop_non_parallel(problem: Problem, assoc: Association, points_enu, cfg: Pr
         wr = fit_wire(single, sol.state, 0, sol.catenaries[0])
         fits.append((sol.state.phi, wr.residual_px, height_above_ground(wr.points_enu,
                                                                         points_enu)))
-    # the wires' direction: the median of the tracks' azimuths, without the tracks fitted
-    # under the ground (mixes: since they reach this fit, their azimuths must not vote;
-    # with them in, the 2-deg test can drop true wires off a shifted median)
-    phis = np.array([f[0] for f in fits if not (f[2] is not None and f[2] < 0)])
-    if not np.isfinite(phis).any():
-        phis = np.array([f[0] for f in fits])
-    med = float(np.nanmedian(phis)) if np.isfinite(phis).any() else 0.0
+    med = wires_azimuth([(phi, res, h, t.photos) for t, (phi, res, h) in zip(tracks, fits)],
+                        cfg)
     keep = []
     todo = list(zip(tracks, fits))
     while todo:
@@ -627,7 +623,71 @@ def _drop_non_parallel(problem: Problem, assoc: Association, points_enu, cfg: Pr
                             f"({res_px:.1f} px rms); not taken as a wire")
         else:
             keep.append(t)
+    keep = merge_same_wire(keep, lambda t: _fitted(problem, t, cfg),
+                           lambda f: _passes(f, med, points_enu, cfg),
+                           cfg.stray_curve_px, warnings)
     _keep_tracks(problem, keep, assoc, cfg.planes)
+
+
+def _fitted(problem: Problem, track: Track, cfg: ProcessConfig) -> Fitted | None:
+    """``track`` fitted alone with its wire (None: the fit ran off)."""
+    try:
+        single, sol = _fit_alone(problem, track, cfg)
+    except ValueError:
+        return None
+    return Fitted(track, single, sol, fit_wire(single, sol.state, 0, sol.catenaries[0]))
+
+
+def _passes(f: Fitted, wires_phi: float, points_enu, cfg: ProcessConfig) -> bool:
+    """Whether a track fitted alone passes ``_drop_non_parallel``'s tests: along the
+    wires' direction, a catenary fits it, over the ground as a wire."""
+    off = abs(np.degrees(np.angle(np.exp(1j * (f.sol.state.phi - wires_phi)))))
+    h = height_above_ground(f.wire.points_enu, points_enu)
+    return bool(off <= cfg.max_azimuth_spread_deg
+                and f.wire.residual_px <= cfg.max_wire_residual_px
+                and (h is None or h >= cfg.min_wire_height_m))
+
+
+def wires_azimuth(fits: list[tuple[float, float, float | None, int]], cfg: ProcessConfig
+                  ) -> float:
+    """The wires' common azimuth (rad) from the tracks' own fits ``(azimuth rad, residual
+    px, height over the ground m or None, photos)``: the azimuth the most evidence agrees
+    on within ``max_azimuth_spread_deg`` (the test each track is judged by next), the
+    weighted median of the tracks that agree with it.
+
+    A track votes only when it could be a wire: a catenary fits it within
+    ``max_wire_residual_px`` and its fit does not lie under the ground or on it (below
+    ``min_wire_height_m``: mixes, fences, road edges, dropped next anyway). Its weight is
+    the photos it has beyond two: two curves of anything meet on *some* plane (the reason
+    of ``min_photos_per_wire``), so a 2-photo track's azimuth is free, and each further
+    photo is one more view that had to agree. The plain median of all azimuths let a few
+    clutter tracks tip it: drone-3wire at 7 photos with the first span cut, a 3-photo
+    clutter track cut in two pieces next to three 7-photo wires, the median fell between
+    the wires and the clutter and all three wires were dropped as off the direction."""
+    tol = np.radians(cfg.max_azimuth_spread_deg)
+    phi = np.array([f[0] for f in fits], float)
+    res = np.array([f[1] for f in fits], float)
+    wire_like = np.array([f[2] is None or f[2] >= cfg.min_wire_height_m for f in fits], bool)
+    weight = np.array([max(f[3] - 2, 0) for f in fits], float)
+    votes = np.isfinite(phi) & (res <= cfg.max_wire_residual_px) & wire_like & (weight > 0)
+    if not votes.any():  # nothing checked yet: every finite azimuth, one vote each
+        votes, weight = np.isfinite(phi), np.ones(len(fits))
+    if not votes.any():
+        return 0.0
+    phi, w, r = phi[votes], weight[votes], res[votes]
+    apart = np.abs(np.angle(np.exp(1j * (phi[:, None] - phi[None, :]))))
+    near = apart <= tol
+    support = near @ w
+    # the most-supported azimuth; of equal ones the cluster that fits best
+    fit_cost = near @ (np.where(np.isfinite(r), r, 0.0) * w)
+    best = min(range(len(phi)), key=lambda i: (-support[i], fit_cost[i]))
+    members = near[best]
+    # the weighted median of the cluster, unwrapped around its seed
+    d = np.angle(np.exp(1j * (phi[members] - phi[best])))
+    order = np.argsort(d)
+    cum = np.cumsum(w[members][order])
+    mid = d[order][int(np.searchsorted(cum, 0.5 * cum[-1]))]
+    return float(np.angle(np.exp(1j * (phi[best] + mid))))
 
 
 def _rescue(problem: Problem, track: Track, median_phi: float, points_enu,
