@@ -178,9 +178,9 @@ def _bench_spans():
 def one_and_two_jobs(tmp_path_factory):
     """drone-3wire at 1.1 MP (wires as many px wide; 11 photos: the whole pass) processed
     as one job and as 2 span jobs on a local Dask cluster of 2 workers. The built-in
-    corridor would be the natural scene, but the association finds at most 1 of its 16
-    wire spans today (issue 11), so there is nothing to compare there; drone-3wire is the
-    smallest flight whose wires both ways find."""
+    corridor (3 spans) is the issue's case, but one job of it takes ~300 CPU s and its
+    3 span jobs ~420 (README: 3 of 7 wires within 0.02 m there, not met); drone-3wire is
+    the smallest flight whose wires both ways find."""
     from conftest import small_drone3, write_scene
 
     tmp = tmp_path_factory.mktemp("spans")
