@@ -23,16 +23,24 @@ from process.sorted_nearest import CurveRays, SortedCasts
 from process.wires2d import Wire2D, normals_of
 
 
-def _tree_median(sz_a: np.ndarray, sz_b: np.ndarray, need: float) -> float:
-    """The median nearest distance (m) as the trees measured it."""
+def _common_stretch(sz_a: np.ndarray, sz_b: np.ndarray, need: float):
+    """(ia, ib): each cast's points within both casts' extent along s, as the trees'
+    code took them; None where they overlap by less than ``need`` or < 3 points each."""
     if A._overlap(sz_a, sz_b) < need:
-        return np.inf
+        return None
     lo = max(sz_a[:, 0].min(), sz_b[:, 0].min())
     hi = min(sz_a[:, 0].max(), sz_b[:, 0].max())
     ia = np.flatnonzero((sz_a[:, 0] >= lo) & (sz_a[:, 0] <= hi))
     ib = np.flatnonzero((sz_b[:, 0] >= lo) & (sz_b[:, 0] <= hi))
-    if len(ia) < 3 or len(ib) < 3:
+    return None if len(ia) < 3 or len(ib) < 3 else (ia, ib)
+
+
+def _tree_median(sz_a: np.ndarray, sz_b: np.ndarray, need: float) -> float:
+    """The median nearest distance (m) as the trees measured it."""
+    stretch = _common_stretch(sz_a, sz_b, need)
+    if stretch is None:
         return np.inf
+    ia, ib = stretch
     da, _ = cKDTree(sz_b).query(sz_a[ia])
     db, _ = cKDTree(sz_a).query(sz_b[ib])
     return float(np.median(np.concatenate([da, db])))
@@ -53,14 +61,10 @@ def _tree_pair_px(ca, cb, need: float) -> float:
     sz_a, sz_b = ca.sz, cb.sz
     if ca.at_depth is not None and cb.at_depth is not None:
         return _tree_median(sz_a, sz_b, need) * 0.5 * (ca.at_depth + cb.at_depth)
-    if A._overlap(sz_a, sz_b) < need:
+    stretch = _common_stretch(sz_a, sz_b, need)
+    if stretch is None:
         return np.inf
-    lo = max(sz_a[:, 0].min(), sz_b[:, 0].min())
-    hi = min(sz_a[:, 0].max(), sz_b[:, 0].max())
-    ia = np.flatnonzero((sz_a[:, 0] >= lo) & (sz_a[:, 0] <= hi))
-    ib = np.flatnonzero((sz_b[:, 0] >= lo) & (sz_b[:, 0] <= hi))
-    if len(ia) < 3 or len(ib) < 3:
-        return np.inf
+    ia, ib = stretch
     _, na = cKDTree(sz_b).query(sz_a[ia])
     _, nb = cKDTree(sz_a).query(sz_b[ib])
     return float(np.median(np.concatenate([_px(ca, ia, sz_b[na] - sz_a[ia]),
