@@ -83,6 +83,10 @@ class VehicleLink(MavlinkWorker):
         self._received_reported: Counter = Counter()
         self._next_loss_report = 0.0
         self._statustext_id = 0
+        # one text's chunks go out together under one id: two threads sending texts at once
+        # (the writer's failure and a photo's) once shared an id, and the ground station
+        # got the second half of one text alone (test_capture_faults' flake, session 9)
+        self._statustext_lock = threading.Lock()
 
     def add_listener(self, fn: Callable[[object, int], None]) -> None:
         self._listeners.append(fn)
@@ -124,12 +128,14 @@ class VehicleLink(MavlinkWorker):
         if len(raw) <= 50:
             self.send(self.conn.mav.statustext_encode(severity, raw))
             return
-        self._statustext_id = self._statustext_id % 65535 + 1
         chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
         if len(chunks[-1]) == 50:
             chunks.append(b"")  # a chunk with a NUL ends the text
-        for n, chunk in enumerate(chunks):
-            self.send(self.conn.mav.statustext_encode(severity, chunk, self._statustext_id, n))
+        with self._statustext_lock:
+            self._statustext_id = self._statustext_id % 65535 + 1
+            text_id = self._statustext_id
+            for n, chunk in enumerate(chunks):
+                self.send(self.conn.mav.statustext_encode(severity, chunk, text_id, n))
 
     # ------------------------------------------------------------------ loop
     def _run(self) -> None:

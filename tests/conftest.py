@@ -107,8 +107,9 @@ def shared_data(relative: str) -> Path:
 # worker; the tests that share the drone-3wire run (below) all on one worker, for the
 # same reason across files. Then the real-time tests (marked `realtime` here: MAVLink
 # over UDP at flight speed, capture killed at moments, time sync within milliseconds)
-# in one process: beside a worker's SfM their ground station's thread ran late and lost
-# STATUSTEXT chunks, and a clock jump was measured 13 ms off (two runs on 2 workers)
+# in one process: beside a worker's SfM a clock jump was measured 13 ms off (two runs on
+# 2 workers). (The STATUSTEXT chunks once blamed on it too were a race on the text id in
+# capture/link.py, mended in session 10: tests/test_link_statustext.py.)
 SHARED_RUN_GROUP = "drone3"
 REALTIME_FILES = ("test_capture", "test_camera_protocol.py", "test_mavproxy.py",
                   "test_sim_autopilot.py", "test_sim_replay_camera.py",
