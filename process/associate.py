@@ -213,20 +213,31 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
     # crossing in the image 1.1 px). Each pair that could be grouped gets its agreement
     # between the sweep's planes, so the grouping takes the pairs in the order they agree.
     pair_px = _pair_px_on_planes(rays, camera, cfg, grazing)
+    planes = np.full((len(curves), len(curves)), np.nan) if grazing else None
     best = _refined_best(curves, cost, dists, lambda side, x: base + side * np.exp(x),
-                         pair_px, 2.0 * tol)
+                         pair_px, 2.0 * tol, planes)
 
-    groups = _reassign(curves, _group(curves, cost, cast_sz, tol, best), best, cost,
-                       cast_sz, tol, cfg)
+    mid = cost.shape[2] // 2
+    depths = Depths(curves, cost, dists, base, pair_px)
+
+    def compatible(G: list[int]) -> bool:
+        return _compatible(G, curves, cost, cast_sz, tol, mid)
+
+    if grazing:  # a flight across the span: ghost planes agree as well as the wires' own
+        groups = _group_by_support(curves, rays, cost, cast_sz, best, planes, tol, camera,
+                                   poses, cfg)
+        # and each pair's own best plane may be a ghost's: each curve judged on the
+        # groups' own planes, not by its pairs' best agreements (_reassign's), which
+        # mixed the support groups again (seed 13, support groups from every curve under
+        # 2 tol on the sweep: 7 pure groups of >= 3 photos and 1 mixed; after _reassign
+        # 3 pure, 5 mixed; after this 6 pure, 2 mixed)
+        groups = reassign_on_planes(curves, groups, depths, compatible)
+    else:
+        groups = _reassign(curves, _group(curves, cost, cast_sz, tol, best), best, cost,
+                           cast_sz, tol, cfg)
     # a flight of two passes: each group's parts from the two must agree in depth
     pass_of_cam = viewpoint_passes(state.c)
     if pass_of_cam.any():
-        mid = cost.shape[2] // 2
-        depths = Depths(curves, cost, dists, base, pair_px)
-
-        def compatible(G: list[int]) -> bool:
-            return _compatible(G, curves, cost, cast_sz, tol, mid)
-
         groups = regroup_across_passes(curves, groups, {s: int(pass_of_cam[cam_of[s]])
                                                         for s in seqs}, depths, compatible,
                                        tol)
@@ -410,14 +421,19 @@ def _pair_px_on_planes(rays: list[_WorldRays], camera: CameraModel, cfg: Associa
 
 
 def _refined_best(curves: list[Curve], cost: np.ndarray, dists: np.ndarray, plane,
-                  pair_px, limit_px: float) -> np.ndarray:
+                  pair_px, limit_px: float, planes_out: np.ndarray | None = None
+                  ) -> np.ndarray:
     """Each pair's best agreement (px) over every plane, not only the sweep's: for the
     pairs under ``limit_px`` on the sweep, a golden-section search over the depth between
     the sweep planes either side of their best one (every pair's search a step at a
     time, all pairs together). ``plane(side, log_depth)``: the plane's offset;
-    ``pair_px``: as ``_pair_px_on_planes`` gives it."""
+    ``pair_px``: as ``_pair_px_on_planes`` gives it. ``planes_out`` ((n, n), filled when
+    given): the offset of the plane each pair's best agreement was found on."""
     best = cost.min(axis=2)
     n = len(curves)
+    if planes_out is not None:
+        on_sweep = np.array([plane(np.sign(d), np.log(np.abs(d))) for d in dists])
+        planes_out[:] = on_sweep[np.argmin(cost, axis=2)]
     a, b = np.triu_indices(n, 1)
     keep = best[a, b] < limit_px
     a, b = a[keep], b[keep]
@@ -454,6 +470,11 @@ def _refined_best(curves: list[Curve], cost: np.ndarray, dists: np.ndarray, plan
         x1, x2 = np.where(left, x_new, x2), np.where(left, x1, x_new)
         f1, f2 = np.where(left, f_new, f2), np.where(left, f1, f_new)
     refined = np.minimum(np.minimum(best[a, b], f1), f2)
+    if planes_out is not None:
+        moved = refined < best[a, b]
+        x = np.where(f1 <= f2, x1, x2)
+        at_x = np.array([plane(sd, v) for sd, v in zip(side, x)])
+        planes_out[a[moved], b[moved]] = planes_out[b[moved], a[moved]] = at_x[moved]
     best[a, b] = best[b, a] = refined
     return best
 
@@ -481,6 +502,117 @@ def _group(curves: list[Curve], cost: np.ndarray, cast_sz, tol: float,
         members[ga] = A + B
         del members[gb]
     return list(members.values())
+
+
+def _group_by_support(curves: list[Curve], rays: list[_WorldRays], cost: np.ndarray,
+                      cast_sz, best: np.ndarray, planes: np.ndarray, tol: float,
+                      camera: CameraModel, poses: dict[int, Pose], cfg: AssociationConfig
+                      ) -> list[list[int]]:
+    """Grouping for a flight across the span: the plane most photos agree on first.
+
+    Cameras at one height across the line look along the wires, and on a plane at offset
+    y a curve's cast is its wire scaled about its camera by (y - y_cam) / (y_wire - y_cam):
+    two different wires seen from two photos coincide where their factors are equal, on
+    some plane, always (session 9: seed 12 true pairs 0.73 px median, false 0.74; 13: 2.03
+    vs 2.58; 19: 1.39 vs 2.54), so ``_group``'s cheapest pair first was a mixed one on
+    every crossing seed, and groups grew from it. A ghost plane holds two photos (three
+    when cameras and conductors are evenly spaced); the wire's own plane holds every photo
+    that sees it. So every pair under ``tol`` proposes its best plane (``planes``), each
+    photo's curve agreeing with both (the worst of its agreements with the two curves that
+    overlap it, under ``tol``: the grouping's own test of a pair) joins it, and the
+    hypothesis with the most photos is taken, its curves removed, and so on while one
+    holds 3 photos (a wire the solvers can place). Equal support: the fewer photos that
+    should see the hypothesised wire (its two curves cast on its plane land in the image)
+    but show no curve agreeing with it (a ghost is where no wire is: the photos around
+    it show nothing there), then the lower mean px. The curves left are grouped as
+    ``_group`` groups them (pairs of two photos)."""
+    n = len(curves)
+    seq = np.array([cv.seq for cv in curves])
+    photo = np.unique(seq, return_inverse=True)[1]
+    ha, hb = np.nonzero(np.triu(best < tol, 1))
+    keep = (seq[ha] != seq[hb]) & np.isfinite(planes[ha, hb])
+    ha, hb = ha[keep], hb[keep]
+    H = len(ha)
+    groups: list[list[int]] = []
+    free = np.ones(n, bool)
+    if H:
+        # candidates: the curves whose pair with a or b agrees under tol on its best
+        # plane (one agreeing under tol on this plane has such a best, unless the
+        # refinement found another minimum). Against every curve under 2 tol on a plane of
+        # the sweep: seed 19 half the time (3861 hypotheses, 336 k candidates: 9 s), 12
+        # and 19 the same wires in pure groups, 13 one pure group fewer, 21 one more
+        near = best < tol
+        lists = [np.flatnonzero((near[a] | near[b]) & (seq != seq[a]) & (seq != seq[b]))
+                 for a, b in zip(ha.tolist(), hb.tolist())]
+        counts = np.array([len(c) for c in lists], np.int64)
+        cand_start = np.concatenate([[0], np.cumsum(counts)])
+        cand = np.concatenate(lists).astype(np.int64)
+        px_a, px_b = CurveRays(rays, True).support_px(
+            ha, hb, planes[ha, hb], cand_start, cand, camera.focal_px,
+            max(cfg.min_overlap, 1e-12), tol)
+        hyp = np.repeat(np.arange(H), counts)
+        fa, fb = np.isfinite(px_a), np.isfinite(px_b)
+        worst = np.fmax(np.where(fa, px_a, -1.0), np.where(fb, px_b, -1.0))
+        ok = (fa | fb) & (worst < tol)
+        hyp, cc, w = hyp[ok], cand[ok], worst[ok]
+        misses: dict[int, int] = {}
+        while True:
+            hyp_free = free[ha] & free[hb]
+            live = free[cc] & hyp_free[hyp]
+            h_l, c_l, w_l = hyp[live], cc[live], w[live]
+            # one curve per photo and hypothesis: the one agreeing best
+            order = np.lexsort((w_l, photo[c_l], h_l))
+            h_l, c_l, w_l = h_l[order], c_l[order], w_l[order]
+            first = np.ones(len(h_l), bool)
+            first[1:] = (h_l[1:] != h_l[:-1]) | (photo[c_l][1:] != photo[c_l][:-1])
+            h_l, c_l, w_l = h_l[first], c_l[first], w_l[first]
+            support = np.where(hyp_free, 2 + np.bincount(h_l, minlength=H), 0)
+            if support.max(initial=0) < 3:
+                break
+            mean = (best[ha, hb] + np.bincount(h_l, weights=w_l, minlength=H)) / np.maximum(
+                support, 1)
+            tied = np.flatnonzero(support == support.max())
+            for h in tied.tolist():
+                if h not in misses:
+                    showing = set(seq[cc[hyp == h]].tolist()) | {seq[ha[h]], seq[hb[h]]}
+                    misses[h] = _unseen_photos(rays[ha[h]], rays[hb[h]], planes[ha[h], hb[h]],
+                                               poses, camera, showing, cfg)
+            miss = np.array([misses[h] for h in tied.tolist()])
+            pick = int(tied[np.lexsort((mean[tied], miss))[0]])
+            members = [int(ha[pick]), int(hb[pick])] + c_l[h_l == pick].tolist()
+            groups.append(members)
+            free[members] = False
+    left = best.copy()
+    left[~free, :] = np.inf
+    left[:, ~free] = np.inf
+    return groups + [g for g in _group(curves, cost, cast_sz, tol, left) if free[g].all()]
+
+
+def _unseen_photos(ray_a: _WorldRays, ray_b: _WorldRays, offset: float,
+                   poses: dict[int, Pose], camera: CameraModel, showing: set[int],
+                   cfg: AssociationConfig) -> int:
+    """How many photos (of ``poses``, any with or without curves) not in ``showing`` would
+    see the wire of two curves on the plane at ``offset``: their rays cast on it, at
+    least 3 of those points (a pair's least measured, ``sorted_nearest``) and
+    ``min_overlap`` of them in front of the camera and inside the image."""
+    pts = []
+    for r in (ray_a, ray_b):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (offset - r.c_n) / r.dn
+        ok = np.isfinite(t) & (t > 0)
+        pts.append(r.c[None] + t[ok, None] * r.d[ok])
+    P = np.concatenate(pts)
+    if not len(P):
+        return 0
+    need = max(3, int(np.ceil(cfg.min_overlap * len(P))))
+    unseen = 0
+    for s in sorted(poses):
+        if s in showing:
+            continue
+        uv, front = camera.project(poses[s], P)
+        inside = front & camera.in_image(np.nan_to_num(uv, nan=-1e9))
+        unseen += int(inside.sum() >= need)
+    return unseen
 
 
 def _reassign(curves: list[Curve], groups: list[list[int]], best: np.ndarray,

@@ -120,6 +120,25 @@ class CurveRays:
                       a, b, offsets, float(focal_px), float(need_overlap), out)
         return out
 
+    def support_px(self, hyp_a: np.ndarray, hyp_b: np.ndarray, offsets: np.ndarray,
+                   cand_start: np.ndarray, cand: np.ndarray, focal_px: float,
+                   need_overlap: float, tol: float = np.inf
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """For hypothesis ``h`` (curves ``hyp_a[h]`` and ``hyp_b[h]`` on the plane at
+        ``offsets[h]``) and each of its candidate curves ``cand[cand_start[h]:
+        cand_start[h + 1]]``: the candidate's agreement (px, as ``pair_px``) with a and
+        with b on that plane, each cast once per hypothesis, all in one compiled call.
+        With ``tol``, b's is left inf where a's is ``tol`` or more: the candidate is off
+        the hypothesis either way."""
+        px_a, px_b = np.full(len(cand), np.inf), np.full(len(cand), np.inf)
+        _support_px(self.dn, self.d_along, self.d_up, self.d_len, self.u, self.along,
+                    self.grazing, self.start, self.count, self.c_n, self.c_s, self.c_z,
+                    np.asarray(hyp_a, np.int64), np.asarray(hyp_b, np.int64),
+                    np.asarray(offsets, float), np.asarray(cand_start, np.int64),
+                    np.asarray(cand, np.int64), float(focal_px), float(need_overlap),
+                    float(tol), px_a, px_b)
+        return px_a, px_b
+
     def cast(self, i: int, offset: float, focal_px: float
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Curve ``i`` on the plane at ``offset``, sorted along s: in-plane (s, z), its
@@ -296,3 +315,48 @@ def _cast_pair_px(dn, d_along, d_up, d_len, u, along, grazing, start, count, c_n
             out[p] = med
         else:  # a pass: the median, halved, times the two photos' px per m summed
             out[p] = med * 0.5 * (focal / max(da, 1e-6) + focal / max(db, 1e-6))
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _support_px(dn, d_along, d_up, d_len, u, along, grazing, start, count, c_n, c_s, c_z,
+                hyp_a, hyp_b, offsets, cand_start, cand, focal, need, tol, px_a, px_b):
+    """``CurveRays.support_px``: slots 0, 1, 2 of the buffers hold a, b and a candidate;
+    b's agreement is left inf where a's is ``tol`` or more (finite)."""
+    size = max(1, count.max() if len(count) else 1)
+    s = np.empty(3 * size)
+    z = np.empty(3 * size)
+    uu = np.empty((3, 3 * size))
+    kk = np.empty(3 * size)
+    buf = np.empty(2 * size)
+    for h in range(len(hyp_a)):
+        lo, hi = cand_start[h], cand_start[h + 1]
+        if hi <= lo:
+            continue
+        n2 = np.empty(2, np.int64)
+        dd = np.empty(2)
+        for slot in range(2):
+            e = hyp_a[h] if slot == 0 else hyp_b[h]
+            o = slot * size
+            n2[slot], dd[slot] = _cast_sorted(
+                dn, d_along, d_up, d_len, u, start[e], start[e] + count[e], c_n[e], c_s[e],
+                c_z[e], offsets[h], focal, s[o:o + size], z[o:o + size],
+                uu[:, o:o + size], kk[o:o + size])
+        o = 2 * size
+        for q in range(lo, hi):
+            c = cand[q]
+            nc, dc = _cast_sorted(dn, d_along, d_up, d_len, u, start[c], start[c] + count[c],
+                                  c_n[c], c_s[c], c_z[c], offsets[h], focal, s[o:o + size],
+                                  z[o:o + size], uu[:, o:o + size], kk[o:o + size])
+            if nc < 2:
+                continue
+            for slot in range(2):
+                if n2[slot] < 2 or (slot == 1 and px_a[q] >= tol):
+                    continue  # (a candidate off a by tol or more is off the hypothesis)
+                med = _median_nearest(s, z, uu, kk, along, grazing, slot * size,
+                                      slot * size + n2[slot], o, o + nc, need, buf)
+                if not grazing:
+                    med = med * 0.5 * (focal / max(dd[slot], 1e-6) + focal / max(dc, 1e-6))
+                if slot == 0:
+                    px_a[q] = med
+                else:
+                    px_b[q] = med

@@ -1,0 +1,64 @@
+"""Association on a flight across the span, where ghost planes always exist.
+
+Cameras at one height across the line look along the wires; on a plane at offset y a
+curve's cast is its wire scaled about its camera by (y - y_cam) / (y_wire - y_cam), so two
+different wires seen from two photos coincide on some plane, always, and with evenly
+spaced cameras and conductors a ghost holds three consecutive photos exactly. The
+cheapest-pair-first grouping joined a ghost pair first on every crossing tuning seed
+(session 9: seeds 12, 13, 19); the support-first grouping takes the plane most photos
+agree on. The curves here are the true wires projected into the true cameras (no
+rendering: fast), with 0.3 px noise."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from process.associate import AssociationConfig, associate, sample_curves
+from process.camera_model import CameraModel, Pose
+from process.wires2d import Wire2D, Wires2D, normals_of
+
+# 3 conductors 4 m apart at one height, running east; none at the cameras' mean offset
+# (0), where the sweep has no plane (the nearest at +-0.18 m, 3-12 px off from 6 m)
+WIRE_Y_M = (-3.0, 1.0, 5.0)
+CAMERA_Y_M = np.arange(-18.0, 18.01, 6.0)  # 7 photos across the span, every 6 m
+
+
+def _crossing_flight(noise_px: float = 0.3, seed: int = 0):
+    cam = CameraModel.simple(1600, 1200, 1300.0)
+    x = np.arange(5.0, 160.0, 0.25)
+    sag = 3.0 * (1.0 - ((x - 80.0) / 80.0) ** 2)  # 160 m span, 3 m sag
+    wires = [np.column_stack([x, np.full_like(x, y), 25.0 - sag]) for y in WIRE_Y_M]
+    pitch = np.radians(6.0)  # looking east, a little up at the wires
+    fwd = np.array([np.cos(pitch), 0.0, np.sin(pitch)])
+    right = np.array([0.0, -1.0, 0.0])
+    R = np.column_stack([right, np.cross(fwd, right), fwd])  # camera x, y (down), z
+    rng = np.random.default_rng(seed)
+    poses, segs, truth_of = {}, {}, {}
+    for seq, y in enumerate(CAMERA_Y_M):
+        pose = Pose(R, np.array([-15.0, y, 18.0]))
+        poses[seq] = pose
+        found = []
+        for wi, pts in enumerate(wires):
+            uv, front = cam.project(pose, pts)
+            ok = front & cam.in_image(np.nan_to_num(uv, nan=-1e9))
+            if ok.sum() < 50:
+                continue
+            p = uv[ok] + rng.normal(0, noise_px, (ok.sum(), 2))
+            found.append(Wire2D(len(found), p, normals_of(p), 0.5, 2.0))
+            truth_of[(seq, found[-1].id)] = wi
+        segs[seq] = Wires2D(cam.width, cam.height, found, len(found))
+    return cam, poses, segs, truth_of
+
+
+def test_a_crossing_flight_with_exact_ghosts_groups_each_wire_alone() -> None:
+    cam, poses, segs, truth_of = _crossing_flight()
+    assert all(len(s.wires) == 3 for s in segs.values())  # every photo sees every wire
+    a = associate(sample_curves(segs, cam, AssociationConfig()), poses, cam, None)
+    labels = [{truth_of[(c.seq, c.wire2d_id)] for c in g} for g in a.groups]
+    assert all(len(lab) == 1 for lab in labels), labels  # no group mixes two wires
+    photos = {}
+    for g, lab in zip(a.groups, labels):
+        wi = next(iter(lab))
+        photos[wi] = max(photos.get(wi, 0), len({c.seq for c in g}))
+    # each wire in one group of (nearly) every photo
+    assert sorted(photos) == [0, 1, 2] and min(photos.values()) >= len(CAMERA_Y_M) - 1, photos
