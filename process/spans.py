@@ -90,6 +90,11 @@ def run_shared_sfm(log_path: str, work_dir: str, cfg: ProcessConfig):
     return shared_sfm(log_path, Path(work_dir), cfg, _worker_progress("shared SfM: "))
 
 
+def _seconds_of(result) -> float | None:
+    """The shared SfM's seconds (None where it failed), read on the worker."""
+    return None if result is None else result.seconds
+
+
 def run_span_job(index: int, log_path: str, seqs: list[int], out_dir: str,
                  cfg: ProcessConfig, opts: OutputOptions, shared=None) -> dict:
     """One span: the whole chain on its photos, its outputs in ``out_dir``; returns its
@@ -217,8 +222,9 @@ def process_spans(log_path: str, out: Path, cfg: ProcessConfig, opts: OutputOpti
             results.append(r)
             tracker.advance(1, note=f"span {r['index']}: " + (
                 r["error"] if "error" in r else f"{len(r['data']['wires'])} wire(s)"))
-        done = shared.result() if shared is not None else None
-        shared_s = done.seconds if done is not None else None
+        # its seconds only: the model itself stays on the worker
+        shared_s = (client.submit(_seconds_of, shared, pure=False).result()
+                    if shared is not None else None)
     finally:
         client.close()
         if cluster is not None:

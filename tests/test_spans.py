@@ -212,6 +212,7 @@ def test_two_span_jobs_merge_into_one_reconstruction(one_and_two_jobs) -> None:
     assert data["format"] == "wirescan-reconstruction" and data["frame"] == "enu"
     assert data["origin"] == one["origin"]
     assert len(data["spans"]) == 2 and all("error" not in s for s in data["spans"])
+    assert data["metrics"]["seconds"]["shared_sfm"] > 0  # read on the worker
     ids = [w["id"] for w in data["wires"] + data["doubtful_wires"]]
     assert len(ids) == len(set(ids))
     page = (tmp / "spans" / "report.html").read_text()  # the merged report (report.py)
