@@ -21,10 +21,17 @@ from .problem import PointObs, Problem, State, reprojection_px, retriangulate
 def triangulate_from_priors(database: Path, names: dict[str, int], camera: CameraModel,
                             poses: dict[int, Pose], max_px: float
                             ) -> tuple[np.ndarray, list[tuple[int, int, np.ndarray]]]:
+    return _triangulate(matched_observations(database, names, poses), camera, poses, max_px)
+
+
+def matched_observations(database: Path, names: dict[str, int], poses: dict[int, Pose]
+                         ) -> list[tuple[int, int, np.ndarray]]:
+    """SfM's verified matches chained into tracks: (track id, seq, raw pixel) of every
+    track seen in two of the photos of ``poses`` or more, once per photo."""
     import pycolmap
 
     if not database.exists():
-        return np.zeros((0, 3)), []
+        return []
     db = pycolmap.Database.open(str(database))
     try:
         seq_of = {im.image_id: names[im.name] for im in db.read_all_images()
@@ -60,7 +67,7 @@ def triangulate_from_priors(database: Path, names: dict[str, int], camera: Camer
             continue
         obs.extend((n_tracks, seq_of[img], keypoints[img][kp]) for img, kp in members)
         n_tracks += 1
-    return _triangulate(obs, camera, poses, max_px)
+    return obs
 
 
 def _triangulate(obs, camera: CameraModel, poses: dict[int, Pose], max_px: float):
@@ -88,3 +95,87 @@ def _triangulate(obs, camera: CameraModel, poses: dict[int, Pose], max_px: float
     remap[keep] = np.arange(len(keep))
     out = [(int(remap[o[0]]), o[1], np.asarray(o[2], float)) for o in obs if remap[o[0]] >= 0]
     return X[keep], out
+
+
+# Keypoint localisation noise of SIFT at the scale the matches were found: about a pixel
+# (the SfM runs of the built-in scenes end at a mean reprojection error of 0.5-1.1 px).
+KEYPOINT_SIGMA_PX = 1.0
+# Residuals beyond this many keypoint sigmas count linearly (Huber): a verified match can
+# still be a repeated texture, and one such point must not turn a camera
+ROBUST_SIGMAS = 3.0
+# Points the adjustment uses at most: 6 unknowns per camera, and 2000 points seen twice or
+# more over-determine 30 cameras more than 40 times; all of them (12 000 observations on
+# random-34) only slow the numerical Jacobian (84 s against 13 s, same corrections)
+ADJUST_POINTS = 500
+
+
+def adjust_priors(obs, camera: CameraModel, poses: dict[int, Pose], records: dict,
+                  max_px: float) -> tuple[dict[int, Pose], np.ndarray, list, float, float]:
+    """The pose priors corrected by the matched points: a bundle adjustment of the cameras
+    in which each prior is a measurement with its own sigma (attitude, position) and the
+    points are re-triangulated from the current cameras at every step.
+
+    Why: where SfM's mapper gives up, the matches it verified still tie the photos
+    together. The priors' attitude errors (0.2-3 deg, independent per photo) move each
+    photo's wire by ``focal * sigma``: 30 px at 1.8 deg and 1000 px focal, more than
+    the image spacing of neighbouring conductors, and the association then mixed wires
+    (random-34: hand-held, RTK fixed, 1.77 deg, SfM failed: 1/11 found + 8 extra; with the
+    true cameras 8/11 + 1). What the matches cannot see (e.g. a turn of all cameras about
+    the line through them, on a straight walk) stays where the priors put it, to their
+    sigma over sqrt(photos).
+
+    ``obs``: (point id, seq, raw pixel) as ``triangulate_from_priors`` reads them. Returns
+    the corrected poses, the points and observations triangulated from them, and the
+    observations' rms reprojection error (px) before and after."""
+    from scipy.optimize import least_squares
+
+    from scipy.spatial.transform import Rotation
+
+    seqs = sorted(s for s in poses if s in records)
+    X0, kept = _triangulate(obs, camera, poses, max_px)
+    if len(seqs) < 2 or not kept:
+        return poses, X0, kept, float("nan"), float("nan")
+    cam_of = {s: i for i, s in enumerate(seqs)}
+    ids = np.unique([o[0] for o in kept if o[1] in cam_of])
+    use = set(ids[np.linspace(0, len(ids) - 1, min(len(ids), ADJUST_POINTS)).astype(int)].tolist())
+    sub = [o for o in kept if o[1] in cam_of and o[0] in use]
+    renum = {k: i for i, k in enumerate(sorted(use))}
+    sub = [(renum[o[0]], o[1], o[2]) for o in sub]
+    point = np.array([o[0] for o in sub])
+    xy = camera.undistort_pixels(np.array([o[2] for o in sub]))
+    K = camera.K
+    px = np.column_stack([K[0, 0] * xy[:, 0] + K[0, 2], K[1, 1] * xy[:, 1] + K[1, 2]])
+    n = int(point.max()) + 1
+    pts = PointObs(point, np.array([cam_of[o[1]] for o in sub]),
+                   np.column_stack([xy, np.ones(len(xy))]), px, n)
+    R0 = np.array([poses[s].R_enu_camera for s in seqs])
+    c0 = np.array([poses[s].position_enu_m for s in seqs])
+    p = Problem(camera, seqs, [poses[s] for s in seqs], [], 0, 0.0, np.zeros(0), pts)
+    sig_rad = np.radians([max(records[s].attitude_sigma_deg, 1e-3) for s in seqs])
+    sig_m = np.array([np.maximum(np.asarray(records[s].position_sigma_m, float), 1e-3)
+                      for s in seqs])
+
+    def state(x: np.ndarray) -> State:
+        w = x.reshape(-1, 6)
+        R = Rotation.from_rotvec(w[:, :3]).as_matrix() @ R0
+        return State(R, c0 + w[:, 3:], 0.0, np.zeros(0))
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        # the points re-triangulated from the current cameras (variable projection)
+        w = x.reshape(-1, 6)
+        r = reprojection_px(p, state(x)).ravel() / KEYPOINT_SIGMA_PX
+        return np.concatenate([r, (w[:, :3] / sig_rad[:, None]).ravel(),
+                               (w[:, 3:] / sig_m).ravel()])
+
+    x0 = np.zeros(6 * len(seqs))
+    before = float(np.sqrt(np.mean(reprojection_px(p, state(x0)) ** 2)))
+    fit = least_squares(residuals, x0, loss="huber", f_scale=ROBUST_SIGMAS, x_scale="jac",
+                        max_nfev=50)
+    st = state(fit.x)
+    after = float(np.sqrt(np.mean(reprojection_px(p, st) ** 2)))
+    if not after < before:  # the matches told nothing better than the priors
+        return poses, X0, kept, before, before
+    out = dict(poses)
+    out.update({s: Pose(st.R[i], st.c[i]) for i, s in enumerate(seqs)})
+    X, kept2 = _triangulate(obs, camera, out, max_px)
+    return out, X, kept2, before, after
