@@ -223,7 +223,12 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
     def compatible(G: list[int]) -> bool:
         return _compatible(G, curves, cost, cast_sz, tol, mid)
 
-    if grazing:  # a flight across the span: ghost planes agree as well as the wires' own
+    # a flight across the span (its cameras spread further across the line than along it:
+    # random-12, -13, -19, -21) looks along the wires: ghost planes agree as well as the
+    # wires' own. Not two passes that merely straddle the middle planes (random-9: 6.4 m
+    # apart across, 100+ m along; its groups as before)
+    across = bool(grazing and np.ptp(state.c @ state.normal) > np.ptp(state.c @ state.along))
+    if across:
         groups = _group_by_support(curves, rays, cost, cast_sz, best, planes, tol, camera,
                                    poses, cfg)
         # and each pair's own best plane may be a ghost's: each curve judged on the
