@@ -64,6 +64,7 @@ from .problem import (
     retriangulate,
 )
 from .wire_fit import parabola_catenary
+from .wire_residuals import Layout, WireRows, prior_jacobian, robust
 
 GAUGE_RAD = 1e-5  # sigma of the mean rotation increment of the cameras
 
@@ -97,13 +98,9 @@ class FastConfig:
 
 
 def _robust(r: np.ndarray, scale: float, kind: str) -> np.ndarray:
-    """Residuals rescaled so that their squares are the robust loss ``rho`` (what
-    scipy's ``loss`` does, but per kind of residual): ``r * sqrt(rho(z) / z)``."""
-    z = (np.clip(r, -1e9, 1e9) / scale) ** 2  # a ray almost parallel to its plane
-    rho = 2.0 * (np.sqrt(1.0 + z) - 1.0) if kind == "soft_l1" else np.log1p(z)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        f = np.where(z > 1e-12, np.sqrt(rho / z), 1.0)
-    return r * f
+    """Residuals rescaled so that their squares are the robust loss ``rho``
+    (:func:`process.wire_residuals.robust`)."""
+    return robust(r, scale, kind)[0]
 
 
 def _spread_px(r: np.ndarray, floor: float) -> float:
@@ -142,16 +139,12 @@ def initial_catenary(p: Problem, state: State, track_index: int) -> Catenary:
 LOG_A_MIN, LOG_A_MAX = 0.0, float(np.log(1e9))
 
 
-class _Layout:
-    """Where each unknown sits in the parameter vector."""
+class _Layout(Layout):
+    """Where each unknown sits in the parameter vector (cameras first)."""
 
     def __init__(self, p: Problem, refine_cameras: bool) -> None:
-        self.C = p.n_cams if refine_cameras else 0
+        super().__init__(**vars(Layout.of(p, refine_cameras)))
         self.cam = 0
-        self.phi = 6 * self.C
-        self.off = self.phi + 1
-        self.cat = self.off + p.n_planes
-        self.n = self.cat + 3 * len(p.tracks)
 
     def unpack(self, p: Problem, x: np.ndarray) -> tuple[State, list[Catenary]]:
         if self.C:
@@ -237,22 +230,10 @@ def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | No
         x0[lay.phi] = warm.state.phi - p.phi0
         x0[lay.off:lay.cat] = warm.state.offsets - p.offsets0
     sigma_p = cfg.sigma_point_px or max(eps_s or 0.5, 0.2)
-    idx = p.cam_index
     use_points = p.points is not None and p.points.n_points > 0 and cfg.refine_cameras
 
     kind, scale = wire_loss
-
-    def wire_residuals(state: State, cats: list[Catenary]) -> np.ndarray:
-        out = []
-        for ti, track in enumerate(p.tracks):
-            cat = cats[ti]
-            for cv in track.curves:
-                sz, valid, delta = cast(state, idx[cv.seq], cv.rays, track.plane)
-                u = np.clip((sz[:, 0] - cat.s0_m) / cat.a_m, -50, 50)
-                dz = sz[:, 1] - cat.z(sz[:, 0])
-                r = dz / np.cosh(u) * (p.camera.focal_px / max(delta, 1e-6))
-                out.append(np.where(valid, r, 0.0))
-        return np.concatenate(out)
+    rows = WireRows(p, lay, (LOG_A_MIN, LOG_A_MAX))
 
     with_prior = [i for i in range(p.n_cams) if i < len(p.priors) and p.priors[i] is not None]
     if with_prior:
@@ -272,13 +253,25 @@ def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | No
 
     def residuals_rest(x: np.ndarray) -> np.ndarray:
         """Wires and priors: each row depends on one camera (and the shared unknowns)."""
-        state, cats = lay.unpack(p, x)
-        return np.concatenate([_robust(wire_residuals(state, cats), scale, kind)
-                               / cfg.sigma_wire_px] + prior_terms(state))
+        wires = _robust(rows.residuals_px(x), scale, kind) / cfg.sigma_wire_px
+        if not lay.C or not with_prior:
+            return wires
+        return np.concatenate([wires] + prior_terms(lay.unpack(p, x)[0]))
+
+    def jacobian_rest(x: np.ndarray) -> csr_matrix:
+        """The analytic Jacobian of ``residuals_rest`` (process/wire_residuals.py)."""
+        J = rows.jacobian(x, lambda r: robust(r, scale, kind)[1] / cfg.sigma_wire_px)
+        if not lay.C or not with_prior:
+            return J.tocsr()
+        state = lay.unpack(p, x)[0]
+        dw = x[:6 * lay.C].reshape(-1, 6)[:, :3]
+        rv = Rotation.from_matrix(state.R[with_prior] @ prior_Rt).as_rotvec()
+        return vstack([J, prior_jacobian(dw, rv, with_prior, prior_sm, prior_sr, lay)],
+                      format="csr")
 
     def residuals(x: np.ndarray) -> np.ndarray:
-        state, cats = lay.unpack(p, x)
-        out = [_robust(wire_residuals(state, cats), scale, kind) / cfg.sigma_wire_px]
+        state = lay.unpack(p, x)[0]
+        out = [_robust(rows.residuals_px(x), scale, kind) / cfg.sigma_wire_px]
         if use_points:
             r = reprojection_px(p, state, retriangulate(p, state)).ravel() / sigma_p
             out.append(_robust(r, cfg.point_scale, "soft_l1"))
@@ -290,56 +283,67 @@ def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | No
             out.append(np.mean(x[:6 * lay.C].reshape(-1, 6)[:, :3], axis=0) / GAUGE_RAD)
         return np.concatenate(out)
 
+    # evaluations: residual evaluations, an analytic Jacobian counted as one, a
+    # finite-difference one as the evaluations it takes
     if lay.C and use_points and cfg.points == "marginal":
-        res, evaluations = _solve_marginal(p, lay, cfg, x0, residuals_rest, sigma_p)
-    elif lay.C:  # cameras: large and sparse
+        res, evaluations = _solve_marginal(lay, x0, residuals_rest, jacobian_rest,
+                                           marginal_rows(p, initial_state(p), sigma_p,
+                                                         cfg.point_scale), cfg.max_nfev)
+    elif lay.C and use_points:  # every point re-triangulated: finite differences
         sparsity = _sparsity(p, lay, use_points)
         res = least_squares(residuals, x0, jac_sparsity=sparsity, method="trf",
                             x_scale="jac", tr_solver="lsmr", max_nfev=cfg.max_nfev)
         evaluations = int(res.nfev + res.njev * _groups(sparsity))
-    else:  # planes and catenaries only: small, strongly coupled
-        res = least_squares(residuals, x0, method="trf", x_scale="jac", tr_solver="exact",
+    elif lay.C:  # cameras on the wires and priors alone: large and sparse
+        gauge = csr_matrix(_gauge_rows(lay))
+        res = least_squares(residuals, x0, jac=lambda x: vstack([jacobian_rest(x), gauge],
+                                                                  format="csr"),
+                            method="trf", x_scale="jac", tr_solver="lsmr",
                             max_nfev=cfg.max_nfev)
-        evaluations = int(res.nfev + res.njev * lay.n)
+        evaluations = int(res.nfev + res.njev)
+    else:  # planes and catenaries only: small, strongly coupled
+        res = least_squares(residuals, x0, jac=lambda x: jacobian_rest(x).toarray(),
+                            method="trf", x_scale="jac", tr_solver="exact",
+                            max_nfev=cfg.max_nfev)
+        evaluations = int(res.nfev + res.njev)
     state, cats = lay.unpack(p, res.x)
     lam = (cfg.sigma_wire_px / sigma_p) ** 2 if use_points else None
     return Solution(state, cats, evaluations, time.monotonic() - start,
                     "scipy least_squares (trf)", lam, str(res.message),
-                    wire_residuals(state, cats))
+                    rows.residuals_px(res.x))
 
 
-def _solve_marginal(p: Problem, lay: _Layout, cfg: FastConfig, x0: np.ndarray,
-                    residuals_rest, sigma_p: float):
-    """The camera stage with the points marginalised: rows that are linear in ``x``
-    (the points' quadratic form, the gauge) get their constant Jacobian; the rest (each
-    row one camera and the shared unknowns) a finite-difference Jacobian whose columns
-    are grouped, so its cost does not grow with the number of cameras."""
-    U = marginal_rows(p, initial_state(p), sigma_p, cfg.point_scale)
+def _gauge_rows(lay: _Layout) -> np.ndarray:
+    """The Jacobian of the gauge rows (the mean rotation increment over ``GAUGE_RAD``)."""
+    n_cam = 6 * lay.C
+    J = np.zeros((3, lay.n))
+    for k in range(3):
+        J[k, k:n_cam:6] = 1.0 / (lay.C * GAUGE_RAD)
+    return J
+
+
+def _solve_marginal(lay: _Layout, x0: np.ndarray, residuals_rest, jacobian_rest,
+                    U: np.ndarray, max_nfev: int):
+    """The camera stage with the points marginalised (``U``, process/point_marginal.py):
+    rows that are linear in ``x`` (the points' quadratic form, the gauge) get their
+    constant Jacobian; the rest (each row one camera and the shared unknowns) their
+    analytic one."""
     n_cam = 6 * lay.C
     J_lin = np.zeros((len(U) + 3, lay.n))
     J_lin[:len(U), :n_cam] = U[:, :n_cam]
-    for k in range(3):  # the mean rotation increment
-        J_lin[len(U) + k, k:n_cam:6] = 1.0 / (lay.C * GAUGE_RAD)
+    J_lin[len(U):] = _gauge_rows(lay)
     c_lin = np.concatenate([U[:, n_cam], np.zeros(3)])
     J_lin_sparse = csr_matrix(J_lin)
-    structure = _sparsity(p, lay, False, gauge=False).tocsc()
-    from scipy.optimize._numdiff import approx_derivative, group_columns
-
-    groups = group_columns(structure)
-    n_groups = int(groups.max() + 1)
-    counts = {"jac": 0}
 
     def fun(x: np.ndarray) -> np.ndarray:
         return np.concatenate([residuals_rest(x), J_lin @ x + c_lin])
 
     def jac(x: np.ndarray) -> csr_matrix:
-        counts["jac"] += 1
-        J_rest = approx_derivative(residuals_rest, x, sparsity=(structure, groups))
-        return vstack([csr_matrix(J_rest), J_lin_sparse], format="csr")
+        return vstack([jacobian_rest(x), J_lin_sparse], format="csr")
 
     res = least_squares(fun, x0, jac=jac, method="trf", x_scale="jac", tr_solver="lsmr",
-                        max_nfev=cfg.max_nfev)
-    return res, int(res.nfev + counts["jac"] * (n_groups + 1))
+                        max_nfev=max_nfev)
+    return res, int(res.nfev + res.njev)
 
 
 def _sparsity(p: Problem, lay: _Layout, use_points: bool, gauge: bool = True) -> lil_matrix:

@@ -121,7 +121,7 @@ def test_a_runaway_catenary_does_not_stop_the_solve() -> None:
     from process.catenary import Catenary
     from process.fast_solver import LOG_A_MAX, LOG_A_MIN, _solve
 
-    cam, poses, segs, truth_of, world = photos("drone-3wire", noise_px=0.25)
+    cam, poses, segs, _, _ = photos("drone-3wire", noise_px=0.25)
     assoc = associate(sample_curves(segs, cam, AssociationConfig()), poses, cam, None)
     problem = build_problem(cam, poses, assoc, {}, None)
     cfg = FastConfig(refine_cameras=False)
@@ -133,3 +133,62 @@ def test_a_runaway_catenary_does_not_stop_the_solve() -> None:
     assert all(np.isfinite([c.a_m, c.s0_m, c.z0_m]).all() for c in sol.catenaries)
     assert all(np.exp(LOG_A_MIN) <= c.a_m <= np.exp(LOG_A_MAX) for c in sol.catenaries)
     assert np.isfinite(sol.wire_residuals_px).all()
+
+
+def test_analytic_jacobian_matches_finite_differences() -> None:
+    """The wire rows' and prior rows' Jacobian (process/wire_residuals.py) against central
+    differences, column by column, on drone-3wire with the cameras moved off their start
+    (rotations 10 mrad: the left Jacobian of SO(3) matters there) and the planes and
+    catenaries off their fit, under both losses the solver uses."""
+    from dataclasses import replace
+
+    from scipy.optimize._numdiff import approx_derivative
+    from scipy.spatial.transform import Rotation
+
+    from process.camera_model import Pose
+    from process.fast_solver import LOG_A_MAX, LOG_A_MIN, _Layout
+    from process.wire_residuals import WireRows, prior_jacobian, robust
+
+    cam, poses, segs, _, _ = photos("drone-3wire", noise_px=0.25)
+    assoc = associate(sample_curves(segs, cam, AssociationConfig()), poses, cam, None)
+    problem = build_problem(cam, poses, assoc, {}, None)
+    fit = solve_fast(problem, FastConfig(refine_cameras=False))
+    lay = _Layout(problem, True)
+    rows = WireRows(problem, lay, (LOG_A_MIN, LOG_A_MAX))
+    rng = np.random.default_rng(0)
+    x = np.zeros(lay.n)
+    x[:6 * lay.C] = rng.normal(0, 1e-2, 6 * lay.C)
+    x[lay.phi] = fit.state.phi - problem.phi0 + 1e-4
+    x[lay.off:lay.cat] = fit.state.offsets - problem.offsets0 + 0.02
+    for i, c in enumerate(fit.catenaries):
+        x[lay.cat + 3 * i: lay.cat + 3 * i + 3] = c.s0_m + 0.5, c.z0_m + 0.05, np.log(c.a_m)
+    for kind in ("soft_l1", "cauchy"):
+        J = rows.jacobian(x, lambda r, kind=kind: robust(r, 1.5, kind)[1]).toarray()
+        Jn = approx_derivative(lambda v, kind=kind: robust(rows.residuals_px(v), 1.5, kind)[0],
+                               x, method="3-point", abs_step=1e-6)
+        col_err = np.abs(J - Jn).max(axis=0) / (np.abs(Jn).max(axis=0) + 1e-9)
+        assert np.abs(Jn).max(axis=0).min() > 0  # every unknown moves some residual
+        # measured: <= 2e-6 (rounding and truncation of the differences); without the
+        # left Jacobian the rotation columns are 4e-2 off
+        assert col_err.max() < 1e-4, (kind, int(np.argmax(col_err)), col_err.max())
+
+    # the prior rows: shift and rotation vector off a prior, in its sigmas
+    priors = [Pose(Rotation.from_rotvec(rng.normal(0, 0.02, 3)).as_matrix() @ q.R_enu_camera,
+                   q.position_enu_m + rng.normal(0, 0.1, 3)) for q in problem.poses0]
+    sm, sr = np.array([[0.05, 0.05, 0.1]] * lay.C), np.full((lay.C, 1), 0.01)
+
+    def prior_rows(v: np.ndarray) -> np.ndarray:
+        p2 = replace(problem, priors=priors)
+        state = lay.unpack(p2, v)[0]
+        dc = (state.c - [q.position_enu_m for q in priors]) / sm
+        rv = Rotation.from_matrix(state.R @ np.transpose(
+            [q.R_enu_camera for q in priors], (0, 2, 1))).as_rotvec() / sr
+        return np.column_stack([dc, rv]).ravel()
+
+    state = lay.unpack(problem, x)[0]
+    rv = Rotation.from_matrix(state.R @ np.transpose(
+        [q.R_enu_camera for q in priors], (0, 2, 1))).as_rotvec()
+    Jp = prior_jacobian(x[:6 * lay.C].reshape(-1, 6)[:, :3], rv, list(range(lay.C)), sm, sr,
+                        lay).toarray()
+    Jpn = approx_derivative(prior_rows, x, method="3-point", abs_step=1e-7)
+    assert np.abs(Jp - Jpn).max() < 1e-4 * np.abs(Jpn).max()
