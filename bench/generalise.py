@@ -146,8 +146,8 @@ def camera_to_wire_m(truth: dict) -> float:
 # --- where a wire was lost --------------------------------------------------------------
 # The stages in the order the chain runs them (process/reconstruct.py: checked_tracks and
 # what follows), each with the label a wire lost there gets.
-STAGES = ("segmentation", "association", "ground", "non_parallel", "unchecked", "fit",
-          "plausibility", "score")
+STAGES = ("segmentation", "association", "ground", "non_parallel", "unchecked",
+          "contradicted", "fit", "plausibility", "score")
 STAGE_HELP = {
     "segmentation": "seen as a 2D curve in < 2 photos",
     "seg<3": "seen as a 2D curve in exactly 2 photos (a wire needs 3 to be checked)",
@@ -156,6 +156,8 @@ STAGE_HELP = {
     "ground": "its group dropped as a ground structure (_drop_ground_structures)",
     "non_parallel": "dropped by _drop_non_parallel (azimuth, residual, height, strays)",
     "unchecked": "its track kept < 3 photos (_drop_unchecked)",
+    "contradicted": "withheld: more photos look at its place and show no curve there than "
+                    "show it (_drop_contradicted)",
     "fit": "its track placed no points (fit_wire)",
     "plausibility": "in doubtful_wires (process/plausibility.py)",
     "score": "reconstructed, but further than the match distance from the true wire",
@@ -164,7 +166,7 @@ STAGE_HELP = {
     "no_run": "the run ended without stages.json (crash, timeout)",
 }
 LOST_ORDER = ("bundle", "segmentation", "seg<3", "association", "assoc<3", "ground", "non_parallel",
-              "unchecked", "fit", "plausibility", "score", "no_run")
+              "unchecked", "contradicted", "fit", "plausibility", "score", "no_run")
 # a curve point counts as on the true wire within the wire's own image width plus this
 # many px: the ridge detector places a centre line within ~1 px on a clean render (it is
 # subpixel), doubled for JPEG, blur and antialiasing; not tuned on any seed
@@ -279,7 +281,10 @@ def lost_at(truth: dict, stages: dict | None, curves: list[dict] | None, rec: di
             out[wid] = "segmentation"
             continue
         label = None
-        for stage in ("association", "ground", "non_parallel", "unchecked", "wires"):
+        for stage in ("association", "ground", "non_parallel", "unchecked", "contradicted",
+                      "wires"):
+            if stage == "contradicted" and stage not in stages:  # a run before that check
+                continue
             if stage not in stages:
                 label = {"association": "association"}.get(stage, stage)
                 break
@@ -287,7 +292,7 @@ def lost_at(truth: dict, stages: dict | None, curves: list[dict] | None, rec: di
             if stage == "association" and n >= 2 and n < 3 <= len(d):
                 label = "assoc<3"
                 break
-            if n < 2 or (stage in ("unchecked", "wires") and n < min(3, len(d))):
+            if n < 2 or (stage in ("unchecked", "contradicted", "wires") and n < min(3, len(d))):
                 label = {"wires": "fit"}.get(stage, stage)
                 break
         if label is None:
@@ -301,7 +306,8 @@ def lost_at(truth: dict, stages: dict | None, curves: list[dict] | None, rec: di
     return out
 
 
-CHECK_BEFORE = {"ground": "association", "non_parallel": "ground", "unchecked": "non_parallel"}
+CHECK_BEFORE = {"ground": "association", "non_parallel": "ground", "unchecked": "non_parallel",
+                "contradicted": "unchecked"}
 
 
 def mixed_losses(truth: dict, stages: dict | None, curves: list[dict] | None,

@@ -23,7 +23,7 @@ from .build_problem import build_problem, plane_assignment, point_observations, 
 from .camera_model import CameraModel, Pose
 from .fast_solver import FastConfig, Solution, solve_fast
 from .paper_solver import PaperConfig, solve_paper
-from .prior_points import triangulate_from_priors
+from .prior_points import adjust_priors, matched_observations
 from .problem import Problem, Track, eps_p, eps_w, initial_state
 from .progress import Tracker
 from .run_record import RunRecord, sfm_summary
@@ -256,13 +256,17 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
         if len(oriented) < 2:
             raise ProcessError(f"{log_path}: {exc}, and the log has too few pose priors "
                                f"with an attitude to go on without it") from exc
-        poses = oriented
-        points_enu, observations = triangulate_from_priors(
-            workdir / "sfm" / "database.db", {image_name(s): s for s in poses}, camera, poses,
-            max_px=3 * _prior_doubt_px(records, camera))
+        # the matches SfM verified before it gave up correct the priors' attitudes, which
+        # are off by degrees, independently per photo (process/prior_points.adjust_priors)
+        obs = matched_observations(workdir / "sfm" / "database.db",
+                                   {image_name(s): s for s in oriented}, oriented)
+        poses, points_enu, observations, rms0, rms1 = adjust_priors(
+            obs, camera, oriented, records, max_px=3 * _prior_doubt_px(records, camera))
+        adjusted = (f"; the priors were adjusted on them ({rms0:.1f} -> {rms1:.1f} px rms)"
+                    if rms1 < rms0 else "")
         warnings.append(f"Structure from Motion failed ({exc}); the cameras are the log's "
                         f"pose priors, and {len(points_enu)} matched points were triangulated "
-                        f"from them")
+                        f"from them{adjusted}")
     seconds["sfm"] += time.monotonic() - t
     gcp_run = None
     if cfg.gcp_file:  # the GNSS bias corrected: cameras, points and the priors' positions
@@ -373,6 +377,9 @@ def checked_tracks(curves: list, poses: dict[int, Pose], camera: CameraModel, po
     stages["non_parallel"] = [_members(t.curves) for t in problem.tracks]
     _drop_unchecked(problem, assoc, len({c.seq for c in curves}), cfg, warnings)
     stages["unchecked"] = [_members(t.curves) for t in problem.tracks]
+    if sfm_cameras:  # on the priors the fit's place is off by their doubt in every photo
+        _drop_contradicted(problem, assoc, curves, doubt_px, cfg, warnings)
+    stages["contradicted"] = [_members(t.curves) for t in problem.tracks]
     warnings += assoc.ambiguity_warnings({t.group for t in problem.tracks})
     return assoc, problem
 
@@ -803,3 +810,80 @@ def _low_curve(track: Track, h: float) -> str:
                 f"the SfM points show (curves of different things matched); not taken as a wire")
     return (f"a curve seen in {track.photos} photos runs {h:.1f} m over the ground (a fence, "
             f"kerb or road edge?); not taken as a wire")
+
+
+# a photo "shows" a wire where curves of it lie along at least this share of the wire's
+# in-frame image (a wire segmented in one piece of two, behind a pylon, still counts)
+SHOWN_SHARE = 0.5
+
+
+def photos_against(problem: Problem, track: Track, wire_points_enu: np.ndarray,
+                   curves: list, cfg: ProcessConfig, doubt_px: float
+                   ) -> tuple[list[int], list[int]]:
+    """The photos outside ``track`` that would see the wire where its own fit puts it
+    (``wire_points_enu``), split into those that show a curve there and those that do not.
+
+    "Would see": in front of the camera and inside the frame over a run at least as long
+    as the segmentation's shortest curve (``min_length_frac`` of the diagonal: a shorter
+    image is never a curve, so its absence says nothing). "Shows": curves of that photo
+    lie within the association's own agreement tolerance (``agree_px`` at 2400 px plus the
+    pose doubt: what two curves of one wire differ by) along ``SHOWN_SHARE`` of that run.
+    Only photos with at least one curve are asked (a photo the segmentation failed on
+    tells nothing)."""
+    from scipy.spatial import cKDTree
+
+    cam = problem.camera
+    own = {c.seq for c in track.curves}
+    by_seq: dict[int, list] = {}
+    for c in curves:
+        by_seq.setdefault(c.seq, []).append(c)
+    tol = cfg.association.agree_px * max(1.0, cam.width / 2400.0) + doubt_px
+    min_run = cfg.segmentation.ridge.min_length_frac * float(np.hypot(cam.width, cam.height))
+    shown, not_shown = [], []
+    for i, seq in enumerate(problem.seqs):
+        if seq in own or seq not in by_seq:
+            continue
+        uv, front = cam.project(problem.poses0[i], wire_points_enu)
+        inside = front & cam.in_image(np.nan_to_num(uv, nan=-1e9))
+        if inside.sum() < 2:
+            continue
+        run = uv[inside]
+        if float(np.sum(np.linalg.norm(np.diff(run, axis=0), axis=1))) < min_run:
+            continue
+        near = cKDTree(np.vstack([c.px for c in by_seq[seq]])).query(run)[0] <= tol
+        (shown if near.mean() >= SHOWN_SHARE else not_shown).append(seq)
+    return shown, not_shown
+
+
+def _drop_contradicted(problem: Problem, assoc: Association, curves: list, doubt_px: float,
+                       cfg: ProcessConfig, warnings: list[str]) -> None:
+    """A track is withheld when more photos outside it would see its wire, where its own
+    fit puts it, and show no curve there than photos show it at all (its own plus the
+    outside ones that show a curve there).
+
+    Why: two curves of different wires in two photos always meet on some plane (each
+    curve's cast is its wire scaled about its camera), and a staircase of such pairs along
+    a flight that follows the line is a group of 3-5 photos that fits one catenary well:
+    random-10 (oblique, RTK fixed, SfM 0.06 m / 0.12 deg) had 5 such groups, one curve of
+    a different wire in each photo, placed 70-125 m beyond the line and 13.6 deg off it,
+    and they outvoted the true wires' direction: 0/12 found + 5 extra. Such a wire is
+    contradicted by the other photos, which look at the place where it would be and show
+    nothing; a real wire is shown by most photos that see its place (the segmentation
+    misses some, hence the majority, not a unanimity)."""
+    keep = []
+    for t in problem.tracks:
+        f = _fitted(problem, t, cfg)
+        if f is None or len(f.wire.points_enu) < 2:
+            keep.append(t)
+            continue
+        shown, not_shown = photos_against(problem, t, f.wire.points_enu, curves, cfg,
+                                          doubt_px)
+        if len(not_shown) > t.photos + len(shown):
+            warnings.append(f"a wire seen in {t.photos} photos is withheld: {len(not_shown)} "
+                            f"other photos look at where it would be and show no curve "
+                            f"there (two wires' curves that meet on a plane where no wire "
+                            f"is)")
+        else:
+            keep.append(t)
+    if len(keep) < len(problem.tracks):
+        _keep_tracks(problem, keep, assoc, cfg.planes)
