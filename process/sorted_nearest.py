@@ -181,30 +181,20 @@ def _nearest(qs, qz, s, z, lo, hi, pos):
     ``pos``: the first of them with s >= qs."""
     best = np.inf
     at = -1
-    j = pos - 1
-    while j >= lo:
-        ds = qs - s[j]
-        ds2 = ds * ds
-        # further out along s only further: fl(a + b) >= a for b >= 0, so no point past
-        # one whose gap in s alone is no smaller than the best can be nearer
-        if not ds2 < best:
-            break
-        dz = qz - z[j]
-        d2 = ds2 + dz * dz
-        if d2 < best:
-            best, at = d2, j
-        j -= 1
-    j = pos
-    while j < hi:
-        ds = qs - s[j]
-        ds2 = ds * ds
-        if not ds2 < best:
-            break
-        dz = qz - z[j]
-        d2 = ds2 + dz * dz
-        if d2 < best:
-            best, at = d2, j
-        j += 1
+    for step in (-1, 1):  # down along s from pos - 1, then up from pos
+        j = pos - 1 if step < 0 else pos
+        while lo <= j < hi:
+            ds = qs - s[j]
+            ds2 = ds * ds
+            # further out along s only further: fl(a + b) >= a for b >= 0, so no point
+            # past one whose gap in s alone is no smaller than the best can be nearer
+            if not ds2 < best:
+                break
+            dz = qz - z[j]
+            d2 = ds2 + dz * dz
+            if d2 < best:
+                best, at = d2, j
+            j += step
     return best, at
 
 
