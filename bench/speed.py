@@ -1,7 +1,8 @@
 """Where the time of `wirescan process` goes, per stage, and how it grows.
 
     python bench/speed.py [--cases handheld-3000:7,handheld-6000:7,drone-3wire:11,corridor:30,corridor:60]
-                          [--random 1,2,3] [--sift-sizes 1600,2400,3200] [--sequential]
+                          [--random 1,2,3] [--sift-sizes 1600,2400,3200]
+                          [--sift-features 4096,8192] [--sequential]
                           [--cache DIR] [--association-only]
 
 A case is ``SCENE:PHOTOS[:MATCHING]``: ``handheld-3000`` and ``handheld-6000`` are the
@@ -14,7 +15,8 @@ counts. Simulated logs are kept in ``--cache`` (rendering a 60-photo corridor ta
 minutes), so a second run measures the processing only. ``--sift-sizes`` runs every
 case once per SIFT extraction size (``--sift-max-size``, px of the longer side) so that
 speed and accuracy are read against the size on the same flights (issue 14: "extraction
-sized to what the wires need: measure accuracy against size"). ``--sequential`` runs
+sized to what the wires need: measure accuracy against size"); ``--sift-features`` likewise
+per ``max_num_features`` (with ``--sift-sizes``: every size at every count). ``--sequential`` runs
 each case a second time with the segmentation before SfM instead of beside it (the
 overlap's gain, measured on the same flights in one run). ``--association-only`` runs
 no SfM: it replays the association of each case from the curves and cameras an earlier
@@ -39,6 +41,7 @@ import shutil
 import sys
 import time
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -139,13 +142,16 @@ class CpuByStage:
 
 
 def run_case(case: str, cache: Path, sift_px: int | None = None,
-             overlap: bool = True) -> dict:
+             overlap: bool = True, features: int | None = None) -> dict:
     log, truth_path, t_render = simulated(case, cache)
     matching = case.split(":")[2] if case.count(":") == 2 else "auto"
     sfm = SfmConfig(matching=matching)
     if sift_px is not None:
-        sfm = SfmConfig(matching=matching, max_image_size=sift_px)
+        sfm = replace(sfm, max_image_size=sift_px)
         case = f"{case}@{sift_px}"
+    if features is not None:
+        sfm = replace(sfm, max_num_features=features)
+        case = f"{case}@f{features}"
     if not overlap:
         case = f"{case}@seq"
     cfg = ProcessConfig(sfm=sfm, overlap_segmentation=overlap)
@@ -185,6 +191,7 @@ def run_case(case: str, cache: Path, sift_px: int | None = None,
     matched = [w for w in s.wires if w.rec_id is not None]
     med = [w.median_m for w in matched]
     rel = [w.median_rel_m for w in matched if w.median_rel_m is not None]
+    row.update(cam_m=s.camera_err_m, cam_deg=s.camera_rot_deg)  # pose accuracy
     row.update(found=s.found, wires=len(s.wires), extra=s.extra_wires,
                median_m=float(np.median(med)) if med else None,
                rel_m=float(np.median(rel)) if rel else None,
@@ -245,7 +252,8 @@ def line(r: dict) -> str:
             f"{r['association']:6.1f} {r['optimization']:6.1f} {r['evaluations']:5d} | "
             f"{r['total']:6.1f} {r['cpu_s']:6.1f} | {r['found']:>2d}/{r['wires']:<2d}+{r['extra']:<2d} "
             f"{_f(r['median_m'], '{:.3f}'):>5s} {_f(r['rel_m'], '{:.3f}'):>5s} "
-            f"{_f(r['depth_pct'], '{:.2f}%'):>6s} | "
+            f"{_f(r['depth_pct'], '{:.2f}%'):>6s} | cam {_f(r.get('cam_m'), '{:.3f}')} m "
+            f"{_f(r.get('cam_deg'), '{:.3f}')} deg | "
             + " ".join(f"{short} {r.get('cpu_' + short, 0.0):.1f}" for _, short in STAGES))
 
 
@@ -278,6 +286,8 @@ def main() -> None:
     ap.add_argument("--random", default="", help="seeds of the randomised family, e.g. 1,2,3")
     ap.add_argument("--sift-sizes", default="",
                     help="run each case at each of these SIFT sizes (px), e.g. 1600,2400,3200")
+    ap.add_argument("--sift-features", default="",
+                    help="run each case at each of these max_num_features, e.g. 4096,8192")
     ap.add_argument("--sequential", action="store_true",
                     help="also run each case with the segmentation before SfM")
     ap.add_argument("--cache", type=Path, default=Path("/tmp/wirescan-speed"))
@@ -305,10 +315,11 @@ def main() -> None:
     print(HEADER, flush=True)
     rows = []
     sizes = [int(v) for v in args.sift_sizes.split(",") if v] or [None]
+    counts = [int(v) for v in args.sift_features.split(",") if v] or [None]
     for case in cases:
-        for px in sizes:
+        for px, features in itertools.product(sizes, counts):
             for overlap in (True, False) if args.sequential else (True,):
-                r = run_case(case, args.cache, px, overlap)
+                r = run_case(case, args.cache, px, overlap, features)
                 rows.append(r)
                 print(line(r), flush=True)
     print(f"load average {os.getloadavg()[0]:.1f} at the end")
