@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -156,7 +157,11 @@ def test_sfm_failure_falls_back_to_the_priors(drone, tmp_path: Path) -> None:
     # alone pulled them 3.7 deg off. Asserted: the run goes on, says so, places wires on
     # the priors' cameras. Its accuracy is an open item (issue notes).
     assert not rec.metrics["cameras_refined"]
-    assert rec.wires and s.camera_err_m == pytest.approx(s.prior_err_m, abs=1e-3)
+    # the priors adjusted on the verified matches (process/prior_points.adjust_priors):
+    # the matches' reprojection error falls, the centres stay where RTK put them
+    m = re.search(r"adjusted on them \(([\d.]+) -> ([\d.]+) px rms\)", fell_back[0])
+    assert m and float(m.group(2)) < float(m.group(1)), fell_back[0]
+    assert rec.wires and s.camera_err_m <= s.prior_err_m + 0.03, (s.camera_err_m, s.prior_err_m)
 
 
 @pytest.mark.slow
