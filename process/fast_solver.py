@@ -15,9 +15,8 @@ the ratio of the sigmas):
   quadratic form those residuals make in the camera increments once the points
   are marginalised out (:mod:`process.point_marginal`): a handful of rows with a
   constant Jacobian, so that the cost of refining the cameras no longer grows
-  with the points, and the finite-difference Jacobian of the other rows (each one
-  camera and the shared unknowns) takes the same few evaluations whatever the
-  number of cameras;
+  with the points; the other rows (each one camera and the shared unknowns) have
+  an analytic Jacobian (:mod:`process.wire_residuals`);
 - every camera against its pose prior from the log (the prior's sigmas).
 
 Robustness is set per kind of residual: the priors are Gaussian (no loss);
