@@ -62,3 +62,20 @@ def test_a_wire_where_no_photo_shows_one_is_withheld(monkeypatch):
     R._drop_contradicted(problem, assoc, curves, 0.0, R.ProcessConfig(), warnings)
     assert problem.tracks == [real]
     assert len(warnings) == 1 and "withheld" in warnings[0] and "show no curve" in warnings[0]
+
+
+def test_drop_unchecked_tells_tracks_apart_by_identity():
+    """A Track's == compares its curves' pixel arrays: _drop_unchecked's membership test
+    raised "operands could not be broadcast" when two tracks' first curves differed in
+    length (random-30, SfM failed, the priors' cameras)."""
+    problem, curves, _, _ = _scene()
+    # a piece of the same Wire2D curve (a curve cut at a gap): same seq and id, fewer px
+    short = Curve(0, 0, curves[0].px[:50], curves[0].rays[:50])
+    two = Track([short, curves[1], curves[1]], 0, group=1)  # 2 photos: dropped
+    three = Track(curves[0:3], 0, group=0)
+    problem.tracks = [three, two]
+    warnings: list[str] = []
+    R._drop_unchecked(problem, SimpleNamespace(offsets=[40.0, 40.0]), 12, R.ProcessConfig(),
+                      warnings)
+    assert problem.tracks == [three] or problem.tracks[0] is three
+    assert len(problem.tracks) == 1 and len(warnings) == 1
