@@ -294,6 +294,11 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
                                     doubt, eps_sfm is not None, cfg, warnings, stages)
     _write_stages(workdir, stages)
     if not problem.tracks:
+        seen = sum(len({m[0] for m in g}) >= 2 for g in stages.get("association", []))
+        if seen:  # curves did meet in two photos or more: the checks withheld each
+            raise ProcessError(f"{log_path}: no wire passed the checks: the {seen} group(s) "
+                               f"of curves seen in two photos or more were all withheld "
+                               f"(the warnings say why each)")
         raise ProcessError(f"{log_path}: no wire was seen in two photos; the photos do not "
                            f"overlap on a wire")
     progress(f"association: {len(problem.tracks)} wire(s) from {len(curves)} curves")

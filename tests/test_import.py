@@ -111,7 +111,8 @@ def test_process_on_lund_folder_ends_in_one_line_and_nonzero(tmp_path, capfd):
     report = (tmp_path / "out" / "report.html").read_text()
     assert re.search(rf"\d+ of {len(LUND_SFM)} photos registered", report), \
         "no SfM summary in the report"
-    assert "no wire was seen in two photos" in report or "with an attitude" in report
+    assert ("no wire was seen in two photos" in report or "no wire passed the checks" in report
+            or "with an attitude" in report)
 
 
 @pytest.mark.slow
