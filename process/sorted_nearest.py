@@ -340,8 +340,9 @@ def _support_px(dn, d_along, d_up, d_len, u, along, grazing, start, count, c_n, 
             if nc < 2:
                 continue
             for slot in range(2):
-                if n2[slot] < 2 or (slot == 1 and px_a[q] >= tol):
-                    continue  # (a candidate off a by tol or more is off the hypothesis)
+                if n2[slot] < 2 or (slot == 1 and np.isfinite(px_a[q]) and px_a[q] >= tol):
+                    continue  # (a candidate off a by tol or more is off the hypothesis;
+                    # one that does not overlap a at all is judged on b alone)
                 med = _median_nearest(s, z, uu, kk, along, grazing, slot * size,
                                       slot * size + n2[slot], o, o + nc, need, buf)
                 if not grazing:

@@ -23,7 +23,9 @@ WIRE_Y_M = (-3.0, 1.0, 5.0)
 CAMERA_Y_M = np.arange(-18.0, 18.01, 6.0)  # 7 photos across the span, every 6 m
 
 
-def _crossing_flight(noise_px: float = 0.3, seed: int = 0):
+def _crossing_flight(noise_px: float = 0.3, seed: int = 0, seen_x_m=None):
+    """``seen_x_m``: per photo, the stretch (x from, x to) of the wires it shows (all by
+    default), as a pylon or the frame's edge cuts them."""
     cam = CameraModel.simple(1600, 1200, 1300.0)
     x = np.arange(5.0, 160.0, 0.25)
     sag = 3.0 * (1.0 - ((x - 80.0) / 80.0) ** 2)  # 160 m span, 3 m sag
@@ -41,6 +43,8 @@ def _crossing_flight(noise_px: float = 0.3, seed: int = 0):
         for wi, pts in enumerate(wires):
             uv, front = cam.project(pose, pts)
             ok = front & cam.in_image(np.nan_to_num(uv, nan=-1e9))
+            if seen_x_m is not None:
+                ok &= (pts[:, 0] >= seen_x_m[seq][0]) & (pts[:, 0] <= seen_x_m[seq][1])
             if ok.sum() < 50:
                 continue
             p = uv[ok] + rng.normal(0, noise_px, (ok.sum(), 2))
@@ -62,3 +66,24 @@ def test_a_crossing_flight_with_exact_ghosts_groups_each_wire_alone() -> None:
         photos[wi] = max(photos.get(wi, 0), len({c.seq for c in g}))
     # each wire in one group of (nearly) every photo
     assert sorted(photos) == [0, 1, 2] and min(photos.values()) >= len(CAMERA_Y_M) - 1, photos
+
+
+def test_a_candidate_seen_by_one_curve_of_a_pair_is_judged_on_it_either_way() -> None:
+    """Photos that show different stretches of the wires: the first two photos a near
+    and a far stretch that overlap, the others only the far end (a candidate overlapping
+    only one curve of a hypothesis). It was once judged only when that curve came first
+    in the pair, so the groups changed with the curves' order. Two such layouts: the
+    groups are the same in both orders. (Not every layout is order-free: on others ties
+    between hypotheses still break by order; measured session 10, /tmp/lead10/order.py.)"""
+    layouts = [{0: (5, 80), 1: (60, 160), **{k: (110, 160) for k in range(2, 7)}},
+               {0: (5, 60), 1: (40, 160), 2: (100, 160), 3: (110, 160), 4: (100, 160),
+                5: (5, 60), 6: (120, 160)}]
+    for seen in layouts:
+        cam, poses, segs, truth_of = _crossing_flight(seen_x_m=seen)
+        curves = sample_curves(segs, cam, AssociationConfig())
+
+        def groups(cs) -> set:
+            a = associate(cs, poses, cam, None)
+            return {frozenset((c.seq, c.wire2d_id) for c in g) for g in a.groups}
+
+        assert groups(curves) == groups(curves[::-1]), seen
