@@ -171,6 +171,12 @@ def normal_from_curves(curves: list[Curve], poses: dict[int, Pose]) -> float | N
     return float(np.arctan2(n[1], n[0]))
 
 
+def agree_tol_px(cfg: AssociationConfig, camera: CameraModel, pose_doubt_px: float) -> float:
+    """What two curves of one wire differ by (px): ``agree_px`` at 2400 px wide, scaled
+    with the photos' width, plus the poses' doubt."""
+    return cfg.agree_px * max(1.0, camera.width / 2400.0) + pose_doubt_px
+
+
 def reference_distance(poses: list[Pose], points_enu: np.ndarray | None) -> float:
     """Half the mean distance of the SfM points from the cameras (Section IV-D)."""
     if points_enu is None or len(points_enu) == 0:
@@ -196,7 +202,7 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
     far = max(4.0 * reference_distance(pose_list, points_enu), 4.0 * cfg.sweep_near_m)
     dists = sweep_offsets(state.c @ state.normal - base, cfg.sweep_near_m, far,
                           cfg.sweep_steps)
-    tol = cfg.agree_px * max(1.0, camera.width / 2400.0) + pose_doubt_px
+    tol = agree_tol_px(cfg, camera, pose_doubt_px)
 
     # cast every curve on every plane of the sweep
     rays = [_WorldRays(state, cam_of[cv.seq], cv.rays) for cv in curves]

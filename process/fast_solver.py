@@ -345,7 +345,7 @@ def _solve_marginal(lay: _Layout, x0: np.ndarray, residuals_rest, jacobian_rest,
     return res, int(res.nfev + res.njev)
 
 
-def _sparsity(p: Problem, lay: _Layout, use_points: bool, gauge: bool = True) -> lil_matrix:
+def _sparsity(p: Problem, lay: _Layout, use_points: bool) -> lil_matrix:
     rows = []  # list of column lists
     idx = p.cam_index
 
@@ -370,8 +370,8 @@ def _sparsity(p: Problem, lay: _Layout, use_points: bool, gauge: bool = True) ->
         for i in range(p.n_cams):
             if i < len(p.priors) and p.priors[i] is not None:
                 rows.extend([cam_cols(i)] * 6)
-        if gauge:
-            rows.extend([[c for i in range(p.n_cams) for c in cam_cols(i)[:3]]] * 3)
+        # the gauge rows (the cameras' mean rotation)
+        rows.extend([[c for i in range(p.n_cams) for c in cam_cols(i)[:3]]] * 3)
     J = lil_matrix((len(rows), lay.n), dtype=np.int8)
     for r, cols in enumerate(rows):
         J.rows[r] = sorted(cols)

@@ -18,7 +18,8 @@ import numpy as np
 from capture.errors import UndecodableImageError, WirescanError
 from capture.flightlog import FlightLog
 
-from .associate import Association, AssociationConfig, associate, sample_curves
+from .associate import (Association, AssociationConfig, agree_tol_px, associate,
+                        sample_curves)
 from .build_problem import build_problem, plane_assignment, point_observations, prior_pose
 from .camera_model import CameraModel, Pose
 from .fast_solver import FastConfig, Solution, solve_fast
@@ -845,7 +846,7 @@ def photos_against(problem: Problem, track: Track, wire_points_enu: np.ndarray,
     by_seq: dict[int, list] = {}
     for c in curves:
         by_seq.setdefault(c.seq, []).append(c)
-    tol = cfg.association.agree_px * max(1.0, cam.width / 2400.0) + doubt_px
+    tol = agree_tol_px(cfg.association, cam, doubt_px)
     min_run = cfg.segmentation.ridge.min_length_frac * float(np.hypot(cam.width, cam.height))
     shown, not_shown = [], []
     for i, seq in enumerate(problem.seqs):
