@@ -5,7 +5,9 @@ database: the verified two-view inlier matches are chained into tracks
 (union-find over ``(image, keypoint)``), every track seen in two photos or more
 is triangulated from the *prior* poses (least squares to its rays), and points
 behind a camera or off their observations by more than ``max_px`` are dropped.
-They stand in for the SfM points: the ground check and eps_P use them.
+They stand in for the SfM points: the ground check and eps_P use them. Before that,
+``adjust_priors`` corrects the priors on those matches (a bundle adjustment in which
+each prior is a measurement at its own sigma).
 """
 
 from __future__ import annotations
@@ -15,13 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from .camera_model import CameraModel, Pose
-from .problem import PointObs, Problem, State, reprojection_px, retriangulate
-
-
-def triangulate_from_priors(database: Path, names: dict[str, int], camera: CameraModel,
-                            poses: dict[int, Pose], max_px: float
-                            ) -> tuple[np.ndarray, list[tuple[int, int, np.ndarray]]]:
-    return _triangulate(matched_observations(database, names, poses), camera, poses, max_px)
+from .problem import (PointObs, Problem, apply_increments, initial_state, reprojection_px,
+                      retriangulate)
 
 
 def matched_observations(database: Path, names: dict[str, int], poses: dict[int, Pose]
@@ -70,21 +67,29 @@ def matched_observations(database: Path, names: dict[str, int], poses: dict[int,
     return obs
 
 
-def _triangulate(obs, camera: CameraModel, poses: dict[int, Pose], max_px: float):
-    if not obs:
-        return np.zeros((0, 3)), []
+def _point_problem(obs, camera: CameraModel, poses: dict[int, Pose], seqs: list[int]
+                   ) -> Problem:
+    """A problem of the cameras ``seqs`` (at ``poses``) and the points of ``obs`` (point
+    id, seq, raw pixel; ids 0..n-1), no wires: what reprojection_px and retriangulate
+    take."""
     point = np.array([o[0] for o in obs])
-    seqs = sorted(poses)
     cam_of = {s: i for i, s in enumerate(seqs)}
     xy = camera.undistort_pixels(np.array([o[2] for o in obs]))
     K = camera.K
     px = np.column_stack([K[0, 0] * xy[:, 0] + K[0, 2], K[1, 1] * xy[:, 1] + K[1, 2]])
-    n = int(point.max()) + 1
     pts = PointObs(point, np.array([cam_of[o[1]] for o in obs]),
-                   np.column_stack([xy, np.ones(len(xy))]), px, n)
-    p = Problem(camera, seqs, [poses[s] for s in seqs], [], 0, 0.0, np.zeros(0), pts)
-    state = State(np.array([poses[s].R_enu_camera for s in seqs]),
-                  np.array([poses[s].position_enu_m for s in seqs]), 0.0, np.zeros(0))
+                   np.column_stack([xy, np.ones(len(xy))]), px, int(point.max()) + 1)
+    return Problem(camera, seqs, [poses[s] for s in seqs], [], 0, 0.0, np.zeros(0), pts)
+
+
+def _triangulate(obs, camera: CameraModel, poses: dict[int, Pose], max_px: float):
+    """The points of ``obs`` triangulated from ``poses``; those off by more than
+    ``max_px`` in a photo or behind a camera left out (ids renumbered)."""
+    if not obs:
+        return np.zeros((0, 3)), []
+    p = _point_problem(obs, camera, poses, sorted(poses))
+    pts, point, n = p.points, p.points.point, p.points.n_points
+    state = initial_state(p)
     X = retriangulate(p, state)
     err = np.linalg.norm(reprojection_px(p, state, X), axis=1)
     depth = np.einsum("mji,mj->mi", state.R[pts.cam], X[point] - state.c[pts.cam])[:, 2]
@@ -100,20 +105,27 @@ def _triangulate(obs, camera: CameraModel, poses: dict[int, Pose], max_px: float
 # Keypoint localisation noise of SIFT at the scale the matches were found: about a pixel
 # (the SfM runs of the built-in scenes end at a mean reprojection error of 0.5-1.1 px).
 KEYPOINT_SIGMA_PX = 1.0
-# Residuals beyond this many keypoint sigmas count linearly (Huber): a verified match can
-# still be a repeated texture, and one such point must not turn a camera
+# Residuals beyond this many sigmas count linearly (Huber, scipy's loss, on every row):
+# a verified match can still be a repeated texture, and one such point must not turn a
+# camera; a prior more than 3 of its sigmas off the matches counts linearly too. 3 sigma
+# is the usual inlier bound of a Gaussian error, not a tuned choice. Measured against
+# Gaussian priors with only the matches robust (soft_l1), whole chain from kept SfM
+# (lead, session 10, /tmp/ha9/chain.py): random-34 4/11 + 4 (0.72 m) vs 6/11 + 3
+# (0.42 m), random-30 3/12 + 1 vs 0/12 + 3: no winner on two flights; kept as measured
 ROBUST_SIGMAS = 3.0
-# Points the adjustment uses at most: 6 unknowns per camera, and 2000 points seen twice or
-# more over-determine 30 cameras more than 40 times; all of them (12 000 observations on
-# random-34) only slow the numerical Jacobian (84 s against 13 s, same corrections)
+# Points the adjustment uses at most: 500 points seen in two photos or more give at least
+# 2000 residuals for 6 unknowns per camera (30 cameras: 11x over-determined); all the
+# points of random-34 (12 000 observations) only slowed the numerical Jacobian (HA,
+# session 10: 84 s against 13 s, the same corrections)
 ADJUST_POINTS = 500
 
 
 def adjust_priors(obs, camera: CameraModel, poses: dict[int, Pose], records: dict,
                   max_px: float) -> tuple[dict[int, Pose], np.ndarray, list, float, float]:
     """The pose priors corrected by the matched points: a bundle adjustment of the cameras
-    in which each prior is a measurement with its own sigma (attitude, position) and the
-    points are re-triangulated from the current cameras at every step.
+    in which each prior is a measurement with its own sigma (attitude, position; Huber
+    beyond ROBUST_SIGMAS like the matches) and the points are re-triangulated from the
+    current cameras at every step.
 
     Why: where SfM's mapper gives up, the matches it verified still tie the photos
     together. The priors' attitude errors (0.2-3 deg, independent per photo) move each
@@ -124,12 +136,10 @@ def adjust_priors(obs, camera: CameraModel, poses: dict[int, Pose], records: dic
     the line through them, on a straight walk) stays where the priors put it, to their
     sigma over sqrt(photos).
 
-    ``obs``: (point id, seq, raw pixel) as ``triangulate_from_priors`` reads them. Returns
+    ``obs``: (point id, seq, raw pixel) as ``matched_observations`` reads them. Returns
     the corrected poses, the points and observations triangulated from them, and the
     observations' rms reprojection error (px) before and after."""
     from scipy.optimize import least_squares
-
-    from scipy.spatial.transform import Rotation
 
     seqs = sorted(s for s in poses if s in records)
     X0, kept = _triangulate(obs, camera, poses, max_px)
@@ -138,27 +148,17 @@ def adjust_priors(obs, camera: CameraModel, poses: dict[int, Pose], records: dic
     cam_of = {s: i for i, s in enumerate(seqs)}
     ids = np.unique([o[0] for o in kept if o[1] in cam_of])
     use = set(ids[np.linspace(0, len(ids) - 1, min(len(ids), ADJUST_POINTS)).astype(int)].tolist())
-    sub = [o for o in kept if o[1] in cam_of and o[0] in use]
     renum = {k: i for i, k in enumerate(sorted(use))}
-    sub = [(renum[o[0]], o[1], o[2]) for o in sub]
-    point = np.array([o[0] for o in sub])
-    xy = camera.undistort_pixels(np.array([o[2] for o in sub]))
-    K = camera.K
-    px = np.column_stack([K[0, 0] * xy[:, 0] + K[0, 2], K[1, 1] * xy[:, 1] + K[1, 2]])
-    n = int(point.max()) + 1
-    pts = PointObs(point, np.array([cam_of[o[1]] for o in sub]),
-                   np.column_stack([xy, np.ones(len(xy))]), px, n)
-    R0 = np.array([poses[s].R_enu_camera for s in seqs])
-    c0 = np.array([poses[s].position_enu_m for s in seqs])
-    p = Problem(camera, seqs, [poses[s] for s in seqs], [], 0, 0.0, np.zeros(0), pts)
-    sig_rad = np.radians([max(records[s].attitude_sigma_deg, 1e-3) for s in seqs])
-    sig_m = np.array([np.maximum(np.asarray(records[s].position_sigma_m, float), 1e-3)
-                      for s in seqs])
+    sub = [(renum[o[0]], o[1], o[2]) for o in kept if o[1] in cam_of and o[0] in use]
+    p = _point_problem(sub, camera, poses, seqs)
+    # a record without sigmas (a writer that left them out) gets the assumed ones
+    sig_rad = np.radians([max(records[s].attitude_sigma_or_assumed_deg, 1e-3) for s in seqs])
+    sig_m = np.array([np.maximum(np.asarray(records[s].position_sigma_or_assumed_m, float),
+                                 1e-3) for s in seqs])
 
-    def state(x: np.ndarray) -> State:
+    def state(x: np.ndarray):
         w = x.reshape(-1, 6)
-        R = Rotation.from_rotvec(w[:, :3]).as_matrix() @ R0
-        return State(R, c0 + w[:, 3:], 0.0, np.zeros(0))
+        return apply_increments(p, w[:, :3], w[:, 3:], 0.0, np.zeros(0))
 
     def residuals(x: np.ndarray) -> np.ndarray:
         # the points re-triangulated from the current cameras (variable projection)
@@ -169,8 +169,9 @@ def adjust_priors(obs, camera: CameraModel, poses: dict[int, Pose], records: dic
 
     x0 = np.zeros(6 * len(seqs))
     before = float(np.sqrt(np.mean(reprojection_px(p, state(x0)) ** 2)))
+    # Huber on every row, the priors' too (ROBUST_SIGMAS)
     fit = least_squares(residuals, x0, loss="huber", f_scale=ROBUST_SIGMAS, x_scale="jac",
-                        max_nfev=50)
+                        max_nfev=50)  # a cap on a slow fit (numerical Jacobian), not tuned
     st = state(fit.x)
     after = float(np.sqrt(np.mean(reprojection_px(p, st) ** 2)))
     if not after < before:  # the matches told nothing better than the priors

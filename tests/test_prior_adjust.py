@@ -9,20 +9,13 @@ random. The matched points' pixels carry 0.5 px of noise."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from capture.flightlog.records import CaptureRecord
 from capture.rotations import rotation_angle_deg
 from process.camera_model import CameraModel, Pose
 from process.prior_points import adjust_priors
-
-
-@dataclass
-class _Record:
-    attitude_sigma_deg: float
-    position_sigma_m: tuple[float, float, float]
 
 
 def _common_removed_deg(est: dict[int, Pose], true: dict[int, Pose]) -> np.ndarray:
@@ -35,7 +28,7 @@ def _common_removed_deg(est: dict[int, Pose], true: dict[int, Pose]) -> np.ndarr
                      for s in sorted(est)])
 
 
-def _walk(rng: np.random.Generator, att_sigma_deg: float):
+def _walk(rng: np.random.Generator, att_sigma_deg: float, sigmas_in_log: bool = True):
     K = np.array([[1000.0, 0, 640], [0, 1000.0, 480], [0, 0, 1]])
     cam = CameraModel(1280, 960, K, np.zeros(5))
     # camera axes: x along the walk (east), z looking north and 30 deg up, y = z x x
@@ -57,7 +50,11 @@ def _walk(rng: np.random.Generator, att_sigma_deg: float):
     for s, pose in true.items():
         turn = Rotation.from_rotvec(rng.normal(0, np.radians(att_sigma_deg), 3)).as_matrix()
         priors[s] = Pose(turn @ pose.R_enu_camera, pose.position_enu_m + rng.normal(0, 0.02, 3))
-        records[s] = _Record(att_sigma_deg, (0.02, 0.02, 0.03))
+        q = Rotation.from_matrix(priors[s].R_enu_camera).as_quat()
+        records[s] = CaptureRecord(
+            s, s * 10**9, tuple(priors[s].position_enu_m), tuple(q),
+            (0.02, 0.02, 0.03) if sigmas_in_log else None,
+            att_sigma_deg if sigmas_in_log else None)
     return cam, true, priors, records, obs
 
 
@@ -87,3 +84,16 @@ def test_priors_kept_when_the_matches_say_nothing():
     assert poses is priors or all(
         np.allclose(poses[s].R_enu_camera, priors[s].R_enu_camera) for s in priors)
     assert len(X) == 0 and kept == []
+
+
+def test_priors_without_sigmas_adjusted_at_the_assumed_ones():
+    """A log whose writer left the sigmas out (the contract makes them optional): the
+    assumed sigmas (capture.flightlog.records) weigh the priors; no crash, the
+    attitudes still corrected by the matches."""
+    rng = np.random.default_rng(3)
+    cam, true, priors, records, obs = _walk(rng, 1.8, sigmas_in_log=False)
+    assert all(r.attitude_sigma_deg is None for r in records.values())
+    doubt_px = 2 * cam.focal_px * np.radians(1.8)
+    poses, X, kept, rms0, rms1 = adjust_priors(obs, cam, priors, records, 3 * doubt_px)
+    assert rms1 < 1.0 < rms0
+    assert np.max(_common_removed_deg(poses, true)) < 0.1
