@@ -234,7 +234,7 @@ def _f(v, fmt: str = "{:.1f}") -> str:
 HEADER = (f"{'case':24s} {'ph':>3s} {'MP':>4s} | {'seg':>6s} {'sift':>6s} {'match':>6s} "
           f"{'pairs':>10s} {'map':>6s} {'reg':>5s} {'assoc':>6s} {'optim':>6s} {'evals':>5s} | "
           f"{'total':>6s} {'cpu':>6s} | {'wires':>7s} {'med_m':>5s} {'rel_m':>5s} {'depth':>6s}"
-          f" | CPU s per stage")
+          f" | cameras vs truth (m, deg) | CPU s per stage")
 
 
 def line(r: dict) -> str:

@@ -536,7 +536,7 @@ def _group_by_support(curves: list[Curve], rays: list[_WorldRays], cost: np.ndar
     should see the hypothesised wire (its two curves cast on its plane land in the image)
     but show no curve agreeing with it (a ghost is where no wire is: the photos around
     it show nothing there), then the lower mean px. The curves left are grouped as
-    ``_group`` groups them (pairs of two photos)."""
+    ``_group`` groups them."""
     n = len(curves)
     seq = np.array([cv.seq for cv in curves])
     photo = np.unique(seq, return_inverse=True)[1]

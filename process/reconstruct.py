@@ -233,6 +233,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     observations: list = []
     eps_sfm = None
     sfm_stats: dict = {}  # pairs matched, seconds of extraction, matching, mapping
+    prior_rms_px = None  # SfM failed: the matches' rms on the priors, before and after adjusting
     registered: set[int] | None = None  # the photos SfM placed (None: SfM failed)
     t = time.monotonic()  # what the priors' fallback adds to SfM's seconds
     for seq in undecoded:  # its header read, its pixels not: no camera of it either
@@ -265,6 +266,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
             obs, camera, oriented, records, max_px=3 * _prior_doubt_px(records, camera))
         adjusted = (f"; the priors were adjusted on them ({rms0:.1f} -> {rms1:.1f} px rms)"
                     if rms1 < rms0 else "")
+        prior_rms_px = [round(rms0, 3), round(rms1, 3)]
         warnings.append(f"Structure from Motion failed ({exc}); the cameras are the log's "
                         f"pose priors, and {len(points_enu)} matched points were triangulated "
                         f"from them{adjusted}")
@@ -343,6 +345,8 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
                "evaluations": sol.evaluations, "solver": cfg.solver,
                "cameras_refined": bool(refine or cfg.solver == "paper"),
                "seconds": {k: round(v, 2) for k, v in seconds.items()}, "sfm": sfm_stats}
+    if prior_rms_px is not None:
+        metrics["prior_adjustment_rms_px"] = prior_rms_px
     if gcp_run is not None:  # the errors at the GCPs with the refined cameras
         from .gcp import final_metrics
 
@@ -875,7 +879,8 @@ def _drop_contradicted(problem: Problem, assoc: Association, curves: list, doubt
     a flight that follows the line is a group of 3-5 photos that fits one catenary well:
     random-10 (oblique, RTK fixed, SfM 0.06 m / 0.12 deg) had 5 such groups, one curve of
     a different wire in each photo, placed 70-125 m beyond the line and 13.6 deg off it,
-    and they outvoted the true wires' direction: 0/12 found + 5 extra. Such a wire is
+    and they outvoted the true wires' direction: 0/12 found + 5 extra (the support-first
+    grouping took it to 5/12 + 1, this check to 5/12 + 0). Such a wire is
     contradicted by the other photos, which look at the place where it would be and show
     nothing; a real wire is shown by most photos that see its place (the segmentation
     misses some, hence the majority, not a unanimity)."""

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 import shutil
 from pathlib import Path
 
@@ -159,8 +158,8 @@ def test_sfm_failure_falls_back_to_the_priors(drone, tmp_path: Path) -> None:
     assert not rec.metrics["cameras_refined"]
     # the priors adjusted on the verified matches (process/prior_points.adjust_priors):
     # the matches' reprojection error falls, the centres stay where RTK put them
-    m = re.search(r"adjusted on them \(([\d.]+) -> ([\d.]+) px rms\)", fell_back[0])
-    assert m and float(m.group(2)) < float(m.group(1)), fell_back[0]
+    rms0, rms1 = rec.metrics["prior_adjustment_rms_px"]
+    assert rms1 < rms0 and "adjusted on them" in fell_back[0], (rms0, rms1, fell_back[0])
     assert rec.wires and s.camera_err_m <= s.prior_err_m + 0.03, (s.camera_err_m, s.prior_err_m)
 
 
