@@ -280,15 +280,20 @@ def _cast_sorted(dn, d_along, d_up, d_len, u, lo, hi, c_n, c_s, c_z, offset, foc
     return n, abs(delta)
 
 
+@njit(cache=True, nogil=True)
+def _scratch(count, slots):
+    """Buffers for ``slots`` curves cast at once (each slot as long as the longest curve):
+    the longest curve's samples, then s, z, uu, kk of every slot and the nearest-distance
+    buffer of two."""
+    size = max(1, count.max() if len(count) else 1)
+    return (size, np.empty(slots * size), np.empty(slots * size), np.empty((3, slots * size)),
+            np.empty(slots * size), np.empty(2 * size))
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
 def _cast_pair_px(dn, d_along, d_up, d_len, u, along, grazing, start, count, c_n, c_s, c_z,
                   a_idx, b_idx, offsets, focal, need, out):
-    size = max(1, count.max() if len(count) else 1)
-    s = np.empty(2 * size)
-    z = np.empty(2 * size)
-    uu = np.empty((3, 2 * size))
-    kk = np.empty(2 * size)
-    buf = np.empty(2 * size)
+    size, s, z, uu, kk, buf = _scratch(count, 2)
     for p in range(len(a_idx)):
         a, b = a_idx[p], b_idx[p]
         na, da = _cast_sorted(dn, d_along, d_up, d_len, u, start[a], start[a] + count[a],
@@ -312,12 +317,7 @@ def _support_px(dn, d_along, d_up, d_len, u, along, grazing, start, count, c_n, 
                 hyp_a, hyp_b, offsets, cand_start, cand, focal, need, tol, px_a, px_b):
     """``CurveRays.support_px``: slots 0, 1, 2 of the buffers hold a, b and a candidate;
     b's agreement is left inf where a's is ``tol`` or more (finite)."""
-    size = max(1, count.max() if len(count) else 1)
-    s = np.empty(3 * size)
-    z = np.empty(3 * size)
-    uu = np.empty((3, 3 * size))
-    kk = np.empty(3 * size)
-    buf = np.empty(2 * size)
+    size, s, z, uu, kk, buf = _scratch(count, 3)
     for h in range(len(hyp_a)):
         lo, hi = cand_start[h], cand_start[h + 1]
         if hi <= lo:

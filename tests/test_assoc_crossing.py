@@ -12,10 +12,10 @@ rendering: fast), with 0.3 px noise."""
 from __future__ import annotations
 
 import numpy as np
+from curve_helpers import photo_curves
 
 from process.associate import AssociationConfig, associate, sample_curves
 from process.camera_model import CameraModel, Pose
-from process.wires2d import Wire2D, Wires2D, normals_of
 
 # 3 conductors 4 m apart at one height, running east; none at the cameras' mean offset
 # (0), where the sweep has no plane (the nearest at +-0.18 m, 3-12 px off from 6 m)
@@ -39,18 +39,10 @@ def _crossing_flight(noise_px: float = 0.3, seed: int = 0, seen_x_m=None):
     for seq, y in enumerate(CAMERA_Y_M):
         pose = Pose(R, np.array([-15.0, y, 18.0]))
         poses[seq] = pose
-        found = []
-        for wi, pts in enumerate(wires):
-            uv, front = cam.project(pose, pts)
-            ok = front & cam.in_image(np.nan_to_num(uv, nan=-1e9))
-            if seen_x_m is not None:
-                ok &= (pts[:, 0] >= seen_x_m[seq][0]) & (pts[:, 0] <= seen_x_m[seq][1])
-            if ok.sum() < 50:
-                continue
-            p = uv[ok] + rng.normal(0, noise_px, (ok.sum(), 2))
-            found.append(Wire2D(len(found), p, normals_of(p), 0.5, 2.0))
-            truth_of[(seq, found[-1].id)] = wi
-        segs[seq] = Wires2D(cam.width, cam.height, found, len(found))
+        lo, hi = seen_x_m[seq] if seen_x_m is not None else (-np.inf, np.inf)
+        segs[seq], shows = photo_curves(cam, pose, wires, rng, noise_px,
+                                        lambda pts, lo=lo, hi=hi: (pts[:, 0] >= lo) & (pts[:, 0] <= hi))
+        truth_of.update({(seq, i): wi for i, wi in shows.items()})
     return cam, poses, segs, truth_of
 
 
@@ -79,10 +71,10 @@ def test_a_candidate_seen_by_one_curve_of_a_pair_is_judged_on_it_either_way() ->
                {0: (5, 60), 1: (40, 160), 2: (100, 160), 3: (110, 160), 4: (100, 160),
                 5: (5, 60), 6: (120, 160)}]
     for seen in layouts:
-        cam, poses, segs, truth_of = _crossing_flight(seen_x_m=seen)
+        cam, poses, segs, _ = _crossing_flight(seen_x_m=seen)
         curves = sample_curves(segs, cam, AssociationConfig())
 
-        def groups(cs) -> set:
+        def groups(cs, poses=poses, cam=cam) -> set:
             a = associate(cs, poses, cam, None)
             return {frozenset((c.seq, c.wire2d_id) for c in g) for g in a.groups}
 

@@ -5,11 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from curve_helpers import photo_curves
 from mavlink_helpers import scene_trajectory
 
 from process.associate import AssociationConfig, associate, sample_curves
 from process.build_problem import plane_assignment
-from process.wires2d import Wire2D, Wires2D, normals_of
+from process.wires2d import Wire2D, normals_of
 from sim.random_scene import random_scene
 from sim.scene import cap_megapixels
 from sim.trajectory import Trajectory
@@ -37,16 +38,9 @@ def _projected(scene, world, traj, noise_px: float, seed: int):
     for seq, t in enumerate(traj.photo_times_s):
         pose = traj.camera_pose(t)
         poses[seq] = pose
-        wires = []
-        for wi, wire in enumerate(world.wires):
-            uv, front = cam.project(pose, wire.points_enu_m)
-            ok = front & cam.in_image(np.nan_to_num(uv, nan=-1e9))
-            if ok.sum() < 50:
-                continue
-            pts = uv[ok] + rng.normal(0, noise_px, (ok.sum(), 2))
-            wires.append(Wire2D(len(wires), pts, normals_of(pts), 0.5, 2.0))
-            truth_of[(seq, wires[-1].id)] = wi
-        segs[seq] = Wires2D(cam.width, cam.height, wires, len(wires))
+        segs[seq], shows = photo_curves(cam, pose, [w.points_enu_m for w in world.wires],
+                                        rng, noise_px)
+        truth_of.update({(seq, i): wi for i, wi in shows.items()})
     return cam, poses, segs, truth_of, world
 
 
