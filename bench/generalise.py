@@ -144,7 +144,7 @@ def camera_to_wire_m(truth: dict) -> float:
 
 
 # --- where a wire was lost --------------------------------------------------------------
-# The stages in the order the chain runs them (process/reconstruct.py: checked_tracks and
+# The stages in the order the chain runs them (process/track_checks.py: checked_tracks and
 # what follows), each with the label a wire lost there gets.
 STAGES = ("segmentation", "association", "ground", "non_parallel", "unchecked",
           "contradicted", "fit", "plausibility", "score")

@@ -130,7 +130,7 @@ def candidates(a: Fitted, b: Fitted, same_px: float) -> bool:
 
 def stray_limit_px(host: Fitted, same_px: float) -> float:
     """How far (px, a curve's median) a curve may lie off the host's fit and still be
-    the host's wire: the checks' stray-curve rule (``reconstruct._stray_curves``: over
+    the host's wire: the checks' stray-curve rule (``track_checks._stray_curves``: over
     ``stray_curve_px`` and 3x the track's own curves' median is not that wire)."""
     per_curve = _per_curve_medians(host, host.track.curves, host.wire.s_range)
     own = float(np.median(per_curve)) if len(per_curve) else 0.0

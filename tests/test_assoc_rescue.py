@@ -16,7 +16,8 @@ from test_associate import random_photos
 
 from process.associate import AssociationConfig, associate, sample_curves
 from process.build_problem import build_problem
-from process.reconstruct import ProcessConfig, _drop_non_parallel
+from process.reconstruct import ProcessConfig
+from process.track_checks import _drop_non_parallel
 
 
 def test_foreign_curves_from_two_photos_are_left_out_and_the_wire_kept() -> None:
@@ -97,7 +98,7 @@ def test_a_group_of_two_wires_is_split_into_both() -> None:
     interpretation planes meet: random-9's mixes) ends as two tracks, one per wire, not
     as one wire whose foreign photos are thrown away (random-4, a hand-held walk under
     two layers, on projected truth)."""
-    import process.reconstruct as rc
+    import process.track_checks as rc
 
     def run(split: bool):
         problem, assoc, host, foreign = _mixed_problem(
@@ -135,7 +136,7 @@ def test_only_the_rescue_keeps_a_wire_with_foreign_curves_from_five_photos() -> 
     lost; with it the wire is kept on most of its photos, the foreign ones mostly out."""
     import copy
 
-    import process.reconstruct as rc
+    import process.track_checks as rc
 
     def run(rescue: bool):
         problem, assoc, host, foreign = _mixed_problem(4, lambda sa, sb: sa,

@@ -1,4 +1,4 @@
-"""process/reconstruct: a wire the other photos contradict is withheld (_drop_contradicted).
+"""process/track_checks: a wire the other photos contradict is withheld (_drop_contradicted).
 
 random-10 (oblique, RTK fixed, good SfM) reconstructed 5 wires 70-125 m beyond the line and
 13.6 deg off it, each a staircase of curves of different wires in 3-5 consecutive photos,
@@ -16,6 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from process import reconstruct as R
+from process import track_checks as T
 from process.camera_model import CameraModel, Pose
 from process.problem import Curve, Problem, Track
 
@@ -43,23 +44,23 @@ def _scene():
 def test_a_real_wire_is_shown_by_the_other_photos():
     problem, curves, wire, _ = _scene()
     track = Track(curves[4:7], 0)
-    shown, not_shown = R.photos_against(problem, track, wire, curves, R.ProcessConfig(), 0.0)
+    shown, not_shown = T.photos_against(problem, track, wire, curves, R.ProcessConfig(), 0.0)
     assert not_shown == [] and len(shown) >= 6, (shown, not_shown)
 
 
 def test_a_wire_where_no_photo_shows_one_is_withheld(monkeypatch):
     problem, curves, wire, ghost = _scene()
     real, fake = Track(curves[4:7], 0, group=0), Track(curves[4:7], 0, group=1)
-    shown, not_shown = R.photos_against(problem, fake, ghost, curves, R.ProcessConfig(), 0.0)
+    shown, not_shown = T.photos_against(problem, fake, ghost, curves, R.ProcessConfig(), 0.0)
     assert len(not_shown) > fake.photos + len(shown), (shown, not_shown)
     # the rule on the track list: the fit is given (each track's wire points as above)
     placed = {id(real): wire, id(fake): ghost}
-    monkeypatch.setattr(R, "_fitted", lambda p, t, cfg: SimpleNamespace(
+    monkeypatch.setattr(T, "_fitted", lambda p, t, cfg: SimpleNamespace(
         wire=SimpleNamespace(points_enu=placed[id(t)])))
     problem.tracks = [real, fake]
     assoc = SimpleNamespace(offsets=[40.0, 140.0])
     warnings: list[str] = []
-    R._drop_contradicted(problem, assoc, curves, 0.0, R.ProcessConfig(), warnings)
+    T._drop_contradicted(problem, assoc, curves, 0.0, R.ProcessConfig(), warnings)
     assert problem.tracks == [real]
     assert len(warnings) == 1 and "withheld" in warnings[0] and "show no curve" in warnings[0]
 
@@ -75,7 +76,7 @@ def test_drop_unchecked_tells_tracks_apart_by_identity():
     three = Track(curves[0:3], 0, group=0)
     problem.tracks = [three, two]
     warnings: list[str] = []
-    R._drop_unchecked(problem, SimpleNamespace(offsets=[40.0, 40.0]), 12, R.ProcessConfig(),
+    T._drop_unchecked(problem, SimpleNamespace(offsets=[40.0, 40.0]), 12, R.ProcessConfig(),
                       warnings)
     assert problem.tracks == [three] or problem.tracks[0] is three
     assert len(problem.tracks) == 1 and len(warnings) == 1

@@ -5,7 +5,7 @@ apart in height, or they are the next span.
 Geometry: wires in vertical planes near x = 5 m (normal east, the line runs north), one
 span of 100 m hanging 3 m; cameras 30-45 m in front of it every 8 m along the line,
 8-18 m up, looking east; 0.4 px noise. The tracks are fitted alone as the checks fit
-them (``reconstruct._fitted``: cameras fixed, their own azimuth and plane)."""
+them (``track_checks._fitted``: cameras fixed, their own azimuth and plane)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ import numpy as np
 
 from process.camera_model import CameraModel, Pose
 from process.problem import Curve, Problem, Track
-from process.reconstruct import ProcessConfig, _fitted, _passes
+from process.reconstruct import ProcessConfig
+from process.track_checks import _fitted, _passes
 from process.track_merge import contradicted, cross_residual, merge_same_wire
 
 FOCAL_PX = 1500.0

@@ -1,5 +1,5 @@
 """The wires' common azimuth that ``_drop_non_parallel`` judges each track against
-(``process.reconstruct.wires_azimuth``): the direction the evidence agrees on, which a
+(``process.track_checks.wires_azimuth``): the direction the evidence agrees on, which a
 few clutter tracks must not tip (drone-3wire at 7 photos with the first span cut: a
 3-photo clutter track cut in two pieces next to three 7-photo wires; the plain median
 of the azimuths fell between wires and clutter and all three wires were dropped)."""
@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from process.reconstruct import ProcessConfig, wires_azimuth
+from process.reconstruct import ProcessConfig
+from process.track_checks import wires_azimuth
 
 CFG = ProcessConfig()
 LINE_RAD = 1.2  # the wires' true azimuth
@@ -79,7 +80,7 @@ def test_drop_non_parallel_keeps_three_wires_next_to_three_clutter_tracks() -> N
     azimuths the reference falls between the two lines and every track is dropped."""
     from test_track_merge import N_PHOTOS, _problem, _track, _wire
 
-    import process.reconstruct as rc
+    import process.track_checks as rc
 
     def turned(deg: float, z_m: float) -> np.ndarray:
         """A 60 m wire from (8, 20) turned ``deg`` off north, hanging 1 m."""
