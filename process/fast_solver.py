@@ -119,6 +119,8 @@ class Solution:
     message: str = ""
     # per wire sample, across its catenary (px), before any loss
     wire_residuals_px: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # the robust loss (kind, scale px) the wire residuals were last solved under
+    wire_loss: tuple[str, float] = ("soft_l1", 3.0)
 
 
 def initial_catenary(p: Problem, state: State, track_index: int) -> Catenary:
@@ -182,6 +184,7 @@ def solve_fast(p: Problem, cfg: FastConfig = FastConfig(), eps_s: float | None =
     last = steps[-1]
     last.evaluations = sum(s.evaluations for s in steps)
     last.seconds = time.monotonic() - start
+    last.wire_loss = loss
     return last
 
 
@@ -214,7 +217,8 @@ def realigned(p: Problem, state: State, min_rotation_rad: float = 1e-6) -> Probl
 
 
 def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | None,
-           wire_loss: tuple[str, float]) -> Solution:
+           wire_loss: tuple[str, float], hold_phi: bool = False) -> Solution:
+    """One stage; ``hold_phi`` (planes stage only): the azimuth held at ``p.phi0``."""
     start = time.monotonic()
     lay = _Layout(p, cfg.refine_cameras)
     state0 = apply_increments(p, np.zeros((p.n_cams, 3)), np.zeros((p.n_cams, 3)), p.phi0,
@@ -226,7 +230,7 @@ def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | No
                                                     np.clip(np.log(cat.a_m), LOG_A_MIN,
                                                             LOG_A_MAX))
     if warm:
-        x0[lay.phi] = warm.state.phi - p.phi0
+        x0[lay.phi] = 0.0 if hold_phi else warm.state.phi - p.phi0
         x0[lay.off:lay.cat] = warm.state.offsets - p.offsets0
     sigma_p = cfg.sigma_point_px or max(eps_s or 0.5, 0.2)
     use_points = p.points is not None and p.points.n_points > 0 and cfg.refine_cameras
@@ -300,16 +304,43 @@ def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | No
                             method="trf", x_scale="jac", tr_solver="lsmr",
                             max_nfev=cfg.max_nfev)
         evaluations = int(res.nfev + res.njev)
+    elif hold_phi:  # planes and catenaries, the azimuth held: its column left out
+        free = np.arange(lay.n) != lay.phi
+        lb, ub = _log_a_bounds(lay)
+
+        def full(xf: np.ndarray) -> np.ndarray:
+            x = np.zeros(lay.n)
+            x[free] = xf
+            return x
+
+        res = least_squares(lambda xf: residuals(full(xf)), x0[free],
+                            jac=lambda xf: jacobian_rest(full(xf)).toarray()[:, free],
+                            bounds=(lb[free], ub[free]), method="trf", x_scale="jac",
+                            tr_solver="exact", max_nfev=cfg.max_nfev)
+        res.x = full(res.x)
+        evaluations = int(res.nfev + res.njev)
     else:  # planes and catenaries only: small, strongly coupled
         res = least_squares(residuals, x0, jac=lambda x: jacobian_rest(x).toarray(),
-                            method="trf", x_scale="jac", tr_solver="exact",
-                            max_nfev=cfg.max_nfev)
+                            bounds=_log_a_bounds(lay), method="trf", x_scale="jac",
+                            tr_solver="exact", max_nfev=cfg.max_nfev)
         evaluations = int(res.nfev + res.njev)
     state, cats = lay.unpack(p, res.x)
     lam = (cfg.sigma_wire_px / sigma_p) ** 2 if use_points else None
     return Solution(state, cats, evaluations, time.monotonic() - start,
                     "scipy least_squares (trf)", lam, str(res.message),
-                    rows.residuals_px(res.x))
+                    rows.residuals_px(res.x), wire_loss)
+
+
+def _log_a_bounds(lay: _Layout) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper bounds of the unknowns: each catenary's log a in [LOG_A_MIN,
+    LOG_A_MAX], the rest free. As bounds, not only as the clip in ``unpack``: clipped, a
+    straight wire's log a sat past its bound with a flat column (~1e-5 of the others),
+    and scipy's ``x_scale="jac"`` (the inverse column norms) gave it a step 1e5 times
+    the others': the planes stage then crept, 200 evaluations moving the azimuth of a
+    9-wire span job of corridor-30 by 0.03 deg of the 0.3 deg to its minimum."""
+    lb, ub = np.full(lay.n, -np.inf), np.full(lay.n, np.inf)
+    lb[lay.cat + 2::3], ub[lay.cat + 2::3] = LOG_A_MIN, LOG_A_MAX
+    return lb, ub
 
 
 def _gauge_rows(lay: _Layout) -> np.ndarray:
@@ -384,3 +415,27 @@ def _groups(sparsity: lil_matrix) -> int:
     from scipy.optimize._numdiff import group_columns
 
     return int(group_columns(sparsity.tocsc()).max() + 1)
+
+
+def on_cameras(p: Problem, state: State, phi: float | None = None) -> Problem:
+    """``p`` started from ``state``: its cameras, azimuth (or ``phi``) and offsets."""
+    from .camera_model import Pose
+
+    return replace(p, poses0=[Pose(state.R[i], state.c[i]) for i in range(p.n_cams)],
+                   phi0=float(state.phi if phi is None else phi),
+                   offsets0=np.asarray(state.offsets, float).copy())
+
+
+def solve_planes(p: Problem, sol: Solution, cfg: FastConfig = FastConfig(),
+                 phi: float | None = None) -> Solution:
+    """The planes and catenaries solved again on ``sol``'s cameras (kept as they are),
+    under ``sol``'s final wire loss, warm from ``sol``; ``phi`` given: the azimuth held
+    there (a corridor's span jobs pooling their azimuths, process/azimuth_pool.py)."""
+    start = time.monotonic()
+    q = on_cameras(p, sol.state, phi)
+    out = _solve(q, replace(cfg, refine_cameras=False), None, sol, sol.wire_loss,
+                 hold_phi=phi is not None)
+    out.evaluations += sol.evaluations
+    out.seconds = sol.seconds + time.monotonic() - start
+    out.lambda_ = sol.lambda_
+    return out
