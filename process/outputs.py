@@ -199,7 +199,39 @@ def _r(v: Any, nd: int = 4) -> Any:
     return np.round(np.asarray(v, float), nd).tolist()
 
 
-def _wire_json(rec: Reconstruction, a: Assessment, i: int) -> dict[str, Any]:
+def _planes_sigma(rec: Reconstruction):
+    """The planes' azimuth and offset sigmas (process/plane_uncertainty.py), for the fast
+    solver's solution; None otherwise or where they are not determined."""
+    from .plane_uncertainty import plane_sigma
+
+    if rec.problem is None or rec.solution is None or rec.config.solver != "fast":
+        return None
+    return plane_sigma(rec.problem, rec.solution, rec.config.fast,
+                       rec.metrics.get("eps_P_initial_px"))
+
+
+def _across_json(rec: Reconstruction, i: int, planes) -> dict[str, Any]:
+    """The uncertainty's across-line fields of wire ``i`` (added to the catenary's)."""
+    w = rec.wires[i]
+    plane = rec.problem.tracks[w.track].plane
+    pts = w.points_enu
+    return {
+        "azimuth_sigma_deg": round(float(np.degrees(planes.azimuth_rad)), 5),
+        "plane_offset_sigma_m": round(planes.across_m(plane, w.normal, None), 4),
+        "across_sigma_m": round(planes.across_m(plane, w.normal, pts[len(pts) // 2]), 4),
+        "across_sigma_ends_m": [round(planes.across_m(plane, w.normal, pts[0]), 4),
+                                round(planes.across_m(plane, w.normal, pts[-1]), 4)],
+        "across_method": "1-sigma horizontally across the wire's plane (a surveyor's "
+                         "across-line error): the planes' common azimuth and this plane's "
+                         "offset, from the planes stage's Jacobian at the solution with the "
+                         "cameras held, the azimuth's sigma the largest of that, a "
+                         "delete-one-wire jackknife and the same Jacobian with the cameras "
+                         "free (priors, SfM points), with the step still left to the "
+                         "minimum; at the wire's middle point and its two ends. Not in it: "
+                         "the cameras' common error (georeferencing)"}
+
+
+def _wire_json(rec: Reconstruction, a: Assessment, i: int, planes=None) -> dict[str, Any]:
     w = rec.wires[i]
     chk = a.checks[i]
     cat = None
@@ -231,7 +263,9 @@ def _wire_json(rec: Reconstruction, a: Assessment, i: int) -> dict[str, Any]:
             "residual_px": round(w.residual_px, 3) if np.isfinite(w.residual_px) else None,
             "plane_index": rec.problem.tracks[w.track].plane if rec.problem else None,
             "inlier_points": w.inliers, "outlier_points": w.outliers,
-            "uncertainty": None if chk.uncertainty is None else chk.uncertainty.to_json(),
+            "uncertainty": None if chk.uncertainty is None else dict(
+                chk.uncertainty.to_json(),
+                **({} if planes is None else _across_json(rec, i, planes))),
             "plausibility": chk.to_json(), "lowest_point": lowest,
             "kind": _kind(a, i),
             "clearance": [wc.to_json() for wc in a.clearance[i]]}
@@ -241,7 +275,8 @@ def reconstruction_json(rec: Reconstruction, opts: OutputOptions = OutputOptions
                         assessment: Assessment | None = None) -> dict[str, Any]:
     a = assessment or assess(rec, opts)
     o = rec.origin
-    wires = [_wire_json(rec, a, i) for i in range(len(rec.wires))]
+    planes = _planes_sigma(rec)
+    wires = [_wire_json(rec, a, i, planes) for i in range(len(rec.wires))]
     cams = []
     st = rec.solution.state
     for i, seq in enumerate(rec.problem.seqs):
