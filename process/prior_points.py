@@ -19,6 +19,7 @@ import numpy as np
 from .camera_model import CameraModel, Pose
 from .problem import (PointObs, Problem, apply_increments, initial_state, reprojection_px,
                       retriangulate)
+from .wire_residuals import robust
 
 
 def matched_observations(database: Path, names: dict[str, int], poses: dict[int, Pose]
@@ -105,7 +106,7 @@ def _triangulate(obs, camera: CameraModel, poses: dict[int, Pose], max_px: float
 # Keypoint localisation noise of SIFT at the scale the matches were found: about a pixel
 # (the SfM runs of the built-in scenes end at a mean reprojection error of 0.5-1.1 px).
 KEYPOINT_SIGMA_PX = 1.0
-# Residuals beyond this many sigmas count linearly (Huber, scipy's loss, on every row):
+# Residuals beyond this many sigmas count linearly (Huber, scipy's loss; ROBUST_ROWS):
 # a verified match can still be a repeated texture, and one such point must not turn a
 # camera; a prior more than 3 of its sigmas off the matches counts linearly too. 3 sigma
 # is the usual inlier bound of a Gaussian error, not a tuned choice. Measured against
@@ -118,10 +119,40 @@ ROBUST_SIGMAS = 3.0
 # points of random-34 (12 000 observations) only slowed the numerical Jacobian (HA,
 # session 10: 84 s against 13 s, the same corrections)
 ADJUST_POINTS = 500
+# Which rows get the robust loss: "all" (scipy's Huber on the matches and both kinds of
+# prior), "matches+attitude" (soft_l1 on those, the positions Gaussian), "matches" (both
+# priors Gaussian). Measured on every SfM-failed tuning seed found (hand-held/oblique RTK
+# fixed: 45, 34, 30; none among 54, 61, 67, 71, 78, 79, 88, 95), whole chain from kept SfM
+# (/tmp/ha11/chain.py, HA session 11), found + extra: centres free (session 10's
+# behaviour) "all" 0/12+7, 4/11+4, 3/12+1 = 7 + 12; centres held where the points cannot
+# see them (centres_seen, all three here) "all" 2/12+5, 4/11+4, 2/12+1 = 8 + 10,
+# "matches" 3/12+3, 3/11+5, 1/12+3 = 7 + 11. With the centres held the kinds differ
+# little in the cameras (random-45 relative attitude 0.17-0.18 deg each); "all" kept
+ROBUST_ROWS = "all"
+
+
+def centres_seen(p: Problem, X: np.ndarray, sigma_m: np.ndarray) -> bool:
+    """Whether the matched points could tell the cameras' centres better than their priors:
+    a centre off by its sigma moves a point at depth ``d`` by ``focal * sigma / d`` pixels;
+    below the keypoints' own noise (KEYPOINT_SIGMA_PX) for the median camera the matches
+    cannot see it, and freeing the centres only lets ill-conditioned far points pull them
+    (random-45: hand-held, RTK fixed 2-3 cm, median matched point 2.7 km away, 85 % of
+    them triangulated under 1.5 deg: the free centres went 0.36 m off, 12 sigma)."""
+    pts, focal = p.points, float(p.camera.K[0, 0])
+    state = initial_state(p)
+    depth = np.einsum("mji,mj->mi", state.R[pts.cam], X[pts.point] - state.c[pts.cam])[:, 2]
+    seen = []
+    for i in range(len(p.seqs)):
+        d = depth[(pts.cam == i) & (depth > 0)]
+        if len(d):
+            seen.append(focal * float(np.mean(sigma_m[i])) / float(np.median(d)))
+    return bool(seen) and float(np.median(seen)) >= KEYPOINT_SIGMA_PX
 
 
 def adjust_priors(obs, camera: CameraModel, poses: dict[int, Pose], records: dict,
-                  max_px: float) -> tuple[dict[int, Pose], np.ndarray, list, float, float]:
+                  max_px: float, robust_rows: str | None = None,
+                  free_centres: bool | None = None
+                  ) -> tuple[dict[int, Pose], np.ndarray, list, float, float]:
     """The pose priors corrected by the matched points: a bundle adjustment of the cameras
     in which each prior is a measurement with its own sigma (attitude, position; Huber
     beyond ROBUST_SIGMAS like the matches) and the points are re-triangulated from the
@@ -134,7 +165,9 @@ def adjust_priors(obs, camera: CameraModel, poses: dict[int, Pose], records: dic
     (random-34: hand-held, RTK fixed, 1.77 deg, SfM failed: 1/11 found + 8 extra; with the
     true cameras 8/11 + 1). What the matches cannot see (e.g. a turn of all cameras about
     the line through them, on a straight walk) stays where the priors put it, to their
-    sigma over sqrt(photos).
+    sigma over sqrt(photos). The centres take part only where the points could see them
+    (``centres_seen``; ``free_centres`` forces it): else they stay at the priors and only
+    the attitudes are adjusted.
 
     ``obs``: (point id, seq, raw pixel) as ``matched_observations`` reads them. Returns
     the corrected poses, the points and observations triangulated from them, and the
@@ -156,21 +189,36 @@ def adjust_priors(obs, camera: CameraModel, poses: dict[int, Pose], records: dic
     sig_m = np.array([np.maximum(np.asarray(records[s].position_sigma_or_assumed_m, float),
                                  1e-3) for s in seqs])
 
+    if free_centres is None:
+        free_centres = centres_seen(p, X0[sorted(use)], sig_m)
+    k = 6 if free_centres else 3
+
     def state(x: np.ndarray):
-        w = x.reshape(-1, 6)
-        return apply_increments(p, w[:, :3], w[:, 3:], 0.0, np.zeros(0))
+        w = x.reshape(-1, k)
+        dc = w[:, 3:] if free_centres else np.zeros((len(seqs), 3))
+        return apply_increments(p, w[:, :3], dc, 0.0, np.zeros(0))
+
+    kind = ROBUST_ROWS if robust_rows is None else robust_rows
+    if kind not in ("all", "matches+attitude", "matches"):
+        raise ValueError(f"robust_rows: {kind!r}")
+
+    def soft(r: np.ndarray, on: bool) -> np.ndarray:
+        return robust(r, ROBUST_SIGMAS, "soft_l1")[0] if on and kind != "all" else r
 
     def residuals(x: np.ndarray) -> np.ndarray:
         # the points re-triangulated from the current cameras (variable projection)
-        w = x.reshape(-1, 6)
+        w = x.reshape(-1, k)
         r = reprojection_px(p, state(x)).ravel() / KEYPOINT_SIGMA_PX
-        return np.concatenate([r, (w[:, :3] / sig_rad[:, None]).ravel(),
-                               (w[:, 3:] / sig_m).ravel()])
+        return np.concatenate([soft(r, True),
+                               soft((w[:, :3] / sig_rad[:, None]).ravel(),
+                                    kind == "matches+attitude"),
+                               (w[:, 3:] / sig_m[:, :k - 3]).ravel()])
 
-    x0 = np.zeros(6 * len(seqs))
+    x0 = np.zeros(k * len(seqs))
     before = float(np.sqrt(np.mean(reprojection_px(p, state(x0)) ** 2)))
-    # Huber on every row, the priors' too (ROBUST_SIGMAS)
-    fit = least_squares(residuals, x0, loss="huber", f_scale=ROBUST_SIGMAS, x_scale="jac",
+    # "all": scipy's Huber on every row; otherwise soft_l1 (robust()) on the rows named
+    fit = least_squares(residuals, x0, loss="huber" if kind == "all" else "linear",
+                        f_scale=ROBUST_SIGMAS if kind == "all" else 1.0, x_scale="jac",
                         max_nfev=50)  # a cap on a slow fit (numerical Jacobian), not tuned
     st = state(fit.x)
     after = float(np.sqrt(np.mean(reprojection_px(p, st) ** 2)))

@@ -76,6 +76,13 @@ class ProcessConfig:
     # the segmentation in a thread beside SfM (True), or all of it before SfM (False: what
     # bench/speed.py --sequential compares the overlap with)
     overlap_segmentation: bool = True
+    # where SfM failed and the adjustment of the priors on its matches lowered their rms:
+    # those cameras treated like SfM's (eps_sfm = the adjustment's rms; no prior doubt in
+    # the association, the azimuth and contradiction checks on, cameras refined). Off:
+    # whole chain from kept SfM (HA, session 11, /tmp/ha11/chain.py AS_SFM=1) random-45
+    # 2/12+5 -> 3/12+0, -34 4/11+4 -> 6/11+1, but oblique -30 2/12+1 -> 0/12+7 (its
+    # priors' centres 0.2 m off, beyond their 3-6 cm sigma: a clock offset at 4 m/s)
+    adjusted_as_sfm: bool = False
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -265,6 +272,8 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
         adjusted = (f"; the priors were adjusted on them ({rms0:.1f} -> {rms1:.1f} px rms)"
                     if rms1 < rms0 else "")
         prior_rms_px = [round(rms0, 3), round(rms1, 3)]
+        if cfg.adjusted_as_sfm and rms1 < rms0:
+            eps_sfm, registered = rms1, set(poses)
         warnings.append(f"Structure from Motion failed ({exc}); the cameras are the log's "
                         f"pose priors, and {len(points_enu)} matched points were triangulated "
                         f"from them{adjusted}")

@@ -67,6 +67,20 @@ class SfmConfig:
     sequential_overlap: int = 6
     pairs_per_call: int = 8  # matched per pycolmap call, so progress is per few pairs
     init_min_tri_angles_deg: tuple[float, ...] = (16.0, 4.0, 2.0)
+    # when those all fail (no model of two photos): one more try whose initial pair,
+    # triangulation and filtering all accept points whose rays meet at the angle that
+    # gives this parallax (px at the extraction's focal; None: no such try). Why SfM fails
+    # on the random family's short hand-held walks: their matches are mostly far
+    # landscape. random-45 (6 photos 18 m apart) median matched point 2.7 km away, 85 %
+    # of them under 1.5 deg (13 of its 15 pairs verified as planar-or-panoramic), so the
+    # initial pair lost 740 of its 772 observations to COLMAP's 1.5 deg filter and the
+    # mapper gave up. With 8 px (0.53 deg at its 864 px focal) 6/6 registered (random-34
+    # 11/11, random-30 22/22; relative attitude 0.01-0.03 deg against the adjusted
+    # priors' 0.03-0.18), but the whole chain from kept SfM (/tmp/ha11/chain2.py, HA
+    # session 11) found fewer wires than the adjusted priors: 45 0/12 + 2, 34 3/11 + 5,
+    # 30 1/12 + 3 (4 found, 10 extra) against 8 found, 10 extra: SfM's centres end
+    # further off than RTK's (random-45 0.13 m against 0.07 m). Off until that is solved.
+    last_resort_parallax_px: float | None = None
     num_threads: int = 2
     # threads of the incremental mapper (its RANSAC and bundle adjustment): None is
     # num_threads. 1: with 2 threads the seeded mapper is not repeatable (one database,
@@ -210,7 +224,15 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
     t = time.monotonic()
     best = None
     used_angle = cfg.init_min_tri_angles_deg[0]
-    for angle in cfg.init_min_tri_angles_deg:
+    tries = [(a, None) for a in cfg.init_min_tri_angles_deg]
+    if cfg.last_resort_parallax_px:
+        low = _parallax_angle_deg(cal, cfg)
+        tries.append((min(low, min(cfg.init_min_tri_angles_deg)), low))
+    for angle, low_deg in tries:
+        # the last try only where there is no model at all: a partial one (random-16 13/24,
+        # random-22 15/20 registered) stays as measured (not tried there)
+        if low_deg is not None and best is not None and best.num_reg_images() >= 2:
+            break
         options = pycolmap.IncrementalPipelineOptions()
         options.num_threads = cfg.num_threads if cfg.mapping_threads is None \
             else cfg.mapping_threads
@@ -222,9 +244,12 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
         options.ba_refine_principal_point = False
         options.ba_refine_extra_params = False
         options.mapper.init_min_tri_angle = angle
+        if low_deg is not None:  # the last try: far points kept (last_resort_parallax_px)
+            options.mapper.filter_min_tri_angle = low_deg
+            options.triangulation.min_angle = low_deg
         if cfg.prior_positions and _write_position_priors(db, names, priors) >= 3:
             options.use_prior_position = True
-        out = workdir / f"sparse_{angle:g}"
+        out = workdir / (f"sparse_{angle:g}" if low_deg is None else f"sparse_low_{low_deg:.2f}")
         shutil.rmtree(out, ignore_errors=True)
         out.mkdir()
         # "photos": placed so far while it runs; at its end all were tried, and the note
@@ -271,6 +296,14 @@ def run_sfm(photos: list[tuple[int, bytes]], cal: Calibration,
                 result.notes.append(roll.warning)
     result.seconds = time.monotonic() - start
     return result
+
+
+def _parallax_angle_deg(cal: Calibration, cfg: SfmConfig) -> float:
+    """The ray angle (deg) that shows ``last_resort_parallax_px`` at the focal SIFT ran at
+    (the photo scaled to ``max_image_size``)."""
+    scale = min(1.0, cfg.max_image_size / max(cal.width, cal.height))
+    focal_px = max(min(cal.fx, cal.fy) * scale, 1.0)
+    return float(np.degrees(cfg.last_resort_parallax_px / focal_px))
 
 
 def _write_position_priors(db: Path, names: dict[str, int],

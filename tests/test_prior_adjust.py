@@ -97,3 +97,34 @@ def test_priors_without_sigmas_adjusted_at_the_assumed_ones():
     poses, X, kept, rms0, rms1 = adjust_priors(obs, cam, priors, records, 3 * doubt_px)
     assert rms1 < 1.0 < rms0
     assert np.max(_common_removed_deg(poses, true)) < 0.1
+
+
+def test_centres_held_when_the_points_are_too_far_to_see_them():
+    """random-45's walk: the matched points far beyond the baselines (its median 2.7 km,
+    85 % triangulated under 1.5 deg). A centre off by its RTK sigma moves such a point by
+    a hundredth of a pixel, so the matches cannot tell the centres; freed, they went 0.36 m
+    (12 sigma) off there (this synthetic walk, without random-45's mismatches, does not
+    drift so: freed, its centres stay 0.066 m off like the priors). Held at the priors,
+    the attitudes are still corrected."""
+    rng = np.random.default_rng(5)
+    cam, true, priors, records, _ = _walk(rng, 1.8)
+    K = cam.K
+    X = np.column_stack([rng.uniform(-2000, 2000, 300), rng.uniform(500, 3000, 300),
+                         rng.uniform(50, 800, 300)])
+    obs = []
+    for j, p in enumerate(X):
+        for s, pose in true.items():
+            q = pose.to_camera(p[None])[0]
+            u = K[0, 0] * q[0] / q[2] + K[0, 2] + rng.normal(0, 1.0)
+            v = K[1, 1] * q[1] / q[2] + K[1, 2] + rng.normal(0, 1.0)
+            if q[2] > 0 and 0 <= u < 1280 and 0 <= v < 960:
+                obs.append((j, s, np.array([u, v])))
+    doubt_px = 2 * cam.focal_px * np.radians(1.8)
+    poses, X1, kept, rms0, rms1 = adjust_priors(obs, cam, priors, records, 3 * doubt_px)
+    assert rms1 < 1.5 < rms0
+    # far points leave a slow turn along the walk (against their depths) to 0.25 deg at its
+    # ends; the priors' own errors were 1.4-5.8 deg
+    assert np.max(_common_removed_deg(poses, true)) < 0.3
+    assert np.median(_common_removed_deg(priors, true)) > 1.0
+    # the centres are the priors' (RTK, 2-3 cm), not moved by points that cannot see them
+    assert all(np.allclose(poses[s].position_enu_m, priors[s].position_enu_m) for s in priors)
