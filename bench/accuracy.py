@@ -68,7 +68,12 @@ def camera_errors(poses: dict[int, Pose], true: dict[int, Pose]) -> dict[str, fl
     rot = [np.degrees((Rotation.from_matrix(poses[s].R_enu_camera).inv()
                        * Rotation.from_matrix(true[s].R_enu_camera)).magnitude()) for s in seqs]
     out = {"pos_m": float(np.median(np.linalg.norm(a - b, axis=1))),
-           "rot_deg": float(np.median(rot))}
+           "rot_deg": float(np.median(rot)),
+           # the centres' common shift along the path, across it (horizontal) and up (m):
+           # a clock offset between photos and priors puts v dt along the path here
+           # (process/clock_offset.py), the same at every stage where it is not fitted
+           "common_shift_path_cross_up_m": [round(float(v), 3) for v in
+                                            path_frame(b) @ (a.mean(0) - b.mean(0))]}
     A, B = a - a.mean(0), b - b.mean(0)
     if len(seqs) >= 3 and np.sum(A * A) > 1e-9:
         U, S, Vt = np.linalg.svd(A.T @ B)
@@ -326,7 +331,10 @@ def main() -> None:
                   f"(path, across, up) deg: prior "
                   f"{row['prior']['common_rot_path_cross_up_deg']} SfM "
                   f"{row['sfm']['common_rot_path_cross_up_deg']} refined "
-                  f"{row['ref']['common_rot_path_cross_up_deg']}")
+                  f"{row['ref']['common_rot_path_cross_up_deg']}; common shift (path, "
+                  f"across, up) m: prior {row['prior']['common_shift_path_cross_up_m']} "
+                  f"SfM {row['sfm']['common_shift_path_cross_up_m']} refined "
+                  f"{row['ref']['common_shift_path_cross_up_m']}")
         if "wire" in row:
             print(f"      per wire med: SfM {row['wire']['per_wire_m']}  true cams "
                   f"{row['true_cam']['per_wire_m']}")
