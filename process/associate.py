@@ -191,7 +191,16 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
               points_enu: np.ndarray | None, cfg: AssociationConfig = AssociationConfig(),
               pose_doubt_px: float = 0.0, phi: float | None = None) -> Association:
     """``phi``: the planes' normal azimuth (rad); by default from the camera path or the
-    curves (``_plane_normal``)."""
+    curves (``_plane_normal``).
+
+    The groups do not depend on the order of ``curves``: they are taken in
+    ``canonical_order`` first, so every tie that the steps below break by a curve's index
+    (equal pair costs in ``_group``, equal hypotheses in ``_group_by_support``, the visits
+    of ``reassign_on_planes``) is broken by the curve's photo, its wire's id and where it
+    lies in the image, and each pair is measured with the same curve first (a pair's
+    golden-section search with its curves swapped differs in the last bits: on
+    /tmp/lead10/order.py's layout C 374 of the pair costs did, and the groups with them)."""
+    curves = [curves[i] for i in canonical_order(curves)]
     seqs = sorted({cv.seq for cv in curves})
     pose_list = [poses[s] for s in seqs]
     phi = _plane_normal(curves, poses) if phi is None else float(phi)
@@ -276,6 +285,32 @@ def associate(curves: list[Curve], poses: dict[int, Pose], camera: CameraModel,
         out.warnings.append(f"photo {cv.seq}: curve {cv.wire2d_id} matches no curve of another "
                             f"photo (not a wire, or seen once); left out")
     _find_ambiguity(curves, kept, best, tol, cfg, out)
+    return out
+
+
+def canonical_order(curves: list[Curve]) -> list[int]:
+    """The curves' indices sorted by what they show, not by where they stand in the list:
+    photo, wire id, then the pieces of one wire (``_pieces``) along that wire: by their
+    first pixel's place along the pieces' common direction of travel (their points run
+    along the wire, and a piece's next starts past its end), then by their pixels. This is
+    the order ``sample_curves`` gives (photos in turn, each photo's wires by id, a wire's
+    pieces as it runs): on tuning seeds 3, 4, 7, 9, 16, 22 and corridor-30 (85 pieces) no
+    curve moves."""
+    pieces: dict[tuple[int, int], list[int]] = {}
+    for i, c in enumerate(curves):
+        pieces.setdefault((int(c.seq), int(c.wire2d_id)), []).append(i)
+    out = []
+    for key in sorted(pieces):
+        idx = pieces[key]
+        if len(idx) > 1:
+            px = [np.asarray(curves[i].px, float) for i in idx]
+            # the sum of sorted terms: the same bits in any order (identical pieces
+            # tie to the last key, their index: either order gives the same data)
+            travel = np.sum(sorted((p[-1] - p[0]).tolist() for p in px), axis=0)
+            keyed = sorted((float(p[0] @ travel), *p[0].tolist(), *p[-1].tolist(), len(p), i)
+                           for p, i in zip(px, idx))
+            idx = [k[-1] for k in keyed]
+        out += idx
     return out
 
 

@@ -65,8 +65,8 @@ def test_a_candidate_seen_by_one_curve_of_a_pair_is_judged_on_it_either_way() ->
     and a far stretch that overlap, the others only the far end (a candidate overlapping
     only one curve of a hypothesis). It was once judged only when that curve came first
     in the pair, so the groups changed with the curves' order. Two such layouts: the
-    groups are the same in both orders. (Not every layout is order-free: on others ties
-    between hypotheses still break by order; measured session 10, /tmp/lead10/order.py.)"""
+    groups are the same in both orders. (Ties between hypotheses broke by order on other
+    layouts: the next test.)"""
     layouts = [{0: (5, 80), 1: (60, 160), **{k: (110, 160) for k in range(2, 7)}},
                {0: (5, 60), 1: (40, 160), 2: (100, 160), 3: (110, 160), 4: (100, 160),
                 5: (5, 60), 6: (120, 160)}]
@@ -79,3 +79,49 @@ def test_a_candidate_seen_by_one_curve_of_a_pair_is_judged_on_it_either_way() ->
             return {frozenset((c.seq, c.wire2d_id) for c in g) for g in a.groups}
 
         assert groups(curves) == groups(curves[::-1]), seen
+
+
+def test_the_groups_do_not_depend_on_the_curves_order() -> None:
+    """Two layouts of partial views whose groups changed with the curves' order (session
+    10, /tmp/lead10/order.py: ties between hypotheses broke by index, and a pair's
+    refined cost differed in its last bits with its curves swapped, 374 pairs on the
+    second layout): the same groups and the same plane offsets, bit for bit, in the
+    given order, reversed and shuffled."""
+    layouts = [{0: (5, 90), 1: (70, 160), 2: (100, 160), 3: (100, 160), 4: (5, 160),
+                5: (100, 160), 6: (5, 90)},
+               {k: ((5, 70) if k < 2 else (60, 160) if k < 4 else (100, 160))
+                for k in range(7)}]
+    rng = np.random.default_rng(3)
+    for seen in layouts:
+        cam, poses, segs, _ = _crossing_flight(seen_x_m=seen)
+        curves = sample_curves(segs, cam, AssociationConfig())
+
+        def groups(cs, poses=poses, cam=cam) -> tuple:
+            a = associate(cs, poses, cam, None)
+            return ({frozenset((c.seq, c.wire2d_id) for c in g) for g in a.groups},
+                    sorted(a.offsets))
+
+        given = groups(curves)
+        assert groups(curves[::-1]) == given, seen
+        assert groups([curves[i] for i in rng.permutation(len(curves))]) == given, seen
+
+
+def test_a_wires_pieces_come_back_in_the_order_they_run_whatever_their_order() -> None:
+    """A curve cut at gaps (``_pieces``) gives pieces of one photo and wire id; the
+    canonical order puts them as they run along the wire (the order sample_curves gives),
+    however they are listed."""
+    from process.associate import canonical_order
+    from process.problem import Curve
+
+    def curve(seq, wid, x0, x1):
+        x = np.linspace(x0, x1, 20)
+        px = np.column_stack([x, 300.0 - 0.2 * x])  # runs right and up
+        return Curve(seq, wid, px, np.column_stack([px, np.ones(len(px))]))
+
+    natural = [curve(0, 1, 10, 90), curve(0, 1, 150, 300), curve(0, 1, 340, 500),
+               curve(0, 2, 5, 400), curve(1, 1, 500, 340), curve(1, 1, 300, 150)]
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        perm = rng.permutation(len(natural))
+        shuffled = [natural[i] for i in perm]
+        assert [perm[i] for i in canonical_order(shuffled)] == list(range(len(natural)))
