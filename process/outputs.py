@@ -215,12 +215,16 @@ def _across_json(rec: Reconstruction, i: int, planes) -> dict[str, Any]:
     w = rec.wires[i]
     plane = rec.problem.tracks[w.track].plane
     pts = w.points_enu
+
+    def across(at) -> float | None:  # None: this plane's offset is not determined
+        v = planes.across_m(plane, w.normal, at)
+        return round(v, 4) if np.isfinite(v) else None
+
     return {
         "azimuth_sigma_deg": round(float(np.degrees(planes.azimuth_rad)), 5),
-        "plane_offset_sigma_m": round(planes.across_m(plane, w.normal, None), 4),
-        "across_sigma_m": round(planes.across_m(plane, w.normal, pts[len(pts) // 2]), 4),
-        "across_sigma_ends_m": [round(planes.across_m(plane, w.normal, pts[0]), 4),
-                                round(planes.across_m(plane, w.normal, pts[-1]), 4)],
+        "plane_offset_sigma_m": across(None),
+        "across_sigma_m": across(pts[len(pts) // 2]),
+        "across_sigma_ends_m": [across(pts[0]), across(pts[-1])],
         "across_method": "1-sigma horizontally across the wire's plane (a surveyor's "
                          "across-line error): the planes' common azimuth and this plane's "
                          "offset, from the planes stage's Jacobian at the solution with the "

@@ -130,7 +130,10 @@ def covariance(p: Problem, sol: Solution, cfg: FastConfig = DEFAULT
         if la <= LOG_A_MIN + 1e-9 or la >= LOG_A_MAX - 1e-9:
             free[lay.cat + 3 * i + 2] = False
     planes = np.arange(lay.phi, lay.cat)  # phi, then the offsets
-    if not free[planes].all():
+    # a plane whose wire's rows all lie past the loss's clip (a ray almost parallel to
+    # it: a 750-row track of corridor-30's span job 1) has no column: its offset is not
+    # determined (NaN below), the azimuth still is by the others
+    if not free[lay.phi]:
         return None
     Jf = J[:, free]
     m, n = Jf.shape
@@ -142,11 +145,13 @@ def covariance(p: Problem, sol: Solution, cfg: FastConfig = DEFAULT
     A = (Jf / scale_c).T @ (Jf / scale_c)
     full = s2 * _inverse(A) / np.outer(scale_c, scale_c)
     col = {int(k): i for i, k in enumerate(np.flatnonzero(free))}
-    pos = [col[int(k)] for k in planes]
+    pos = [col.get(int(k), -1) for k in planes]
     cats = [[col[k] for k in range(lay.cat + 3 * i, lay.cat + 3 * i + 3) if k in col]
             for i in range(len(p.tracks))]
-    return full[np.ix_(pos, pos)], _Linear(Jf, r, track, pos, cats,
-                                          [t.plane for t in p.tracks])
+    cov = np.full((len(pos), len(pos)), np.nan)
+    known = [i for i, c in enumerate(pos) if c >= 0]
+    cov[np.ix_(known, known)] = full[np.ix_([pos[i] for i in known], [pos[i] for i in known])]
+    return cov, _Linear(Jf, r, track, pos, cats, [t.plane for t in p.tracks])
 
 
 def with_cameras(p: Problem, sol: Solution, cfg: FastConfig = DEFAULT,
@@ -240,7 +245,7 @@ def jackknife(lin: _Linear) -> tuple[float, np.ndarray] | None:
     for t in range(n):
         rows = lin.track != t
         drop = set(lin.cat_cols[t])
-        if lin.plane_of.count(lin.plane_of[t]) == 1:
+        if lin.plane_of.count(lin.plane_of[t]) == 1 and lin.planes[1 + lin.plane_of[t]] >= 0:
             drop.add(lin.planes[1 + lin.plane_of[t]])
         d[t] = _step(lin, rows, drop)[lin.planes[0]]
     return float(np.sqrt((n - 1) / n * np.sum((d - d.mean()) ** 2))), d

@@ -26,10 +26,11 @@ import numpy as np
 from capture.errors import WirescanError
 from capture.flightlog import FlightLog
 
+from .azimuth_pool import JobAzimuth, pool
 from .outputs import OutputOptions
 from .progress import Tracker
-from .report import write_spans_report
 from .reconstruct import ProcessConfig, ProcessError
+from .report import write_spans_report
 from .span_split import Cuts, join_wires, plan_cuts
 
 TOPIC = "wirescan-progress"  # the workers' progress lines, forwarded to the client
@@ -95,14 +96,13 @@ def _seconds_of(result) -> float | None:
     return None if result is None else result.seconds
 
 
-def run_span_job(index: int, log_path: str, seqs: list[int], out_dir: str,
-                 cfg: ProcessConfig, opts: OutputOptions, shared=None) -> dict:
-    """One span: the whole chain on its photos, its outputs in ``out_dir``; returns its
-    reconstruction.json (or the error), with its seconds. ``shared``: the corridor's
-    SfM (``run_shared_sfm``) whose cameras and points the job takes, or None (its own)."""
-    from .outputs import assess, reconstruction_json, write_outputs
+def solve_span_job(index: int, log_path: str, seqs: list[int], out_dir: str,
+                   cfg: ProcessConfig, shared=None) -> dict:
+    """One span, its first pass: the chain on its photos up to its wires (kept on the
+    worker for :func:`finish_span_job`), with its plane azimuth and that azimuth's sigma
+    (process/plane_uncertainty.py). ``shared``: the corridor's SfM (``run_shared_sfm``)
+    whose cameras and points the job takes, or None (its own)."""
     from .reconstruct import reconstruct
-    from .report import write_failure_report, write_report
     from .run_record import RunRecord
 
     t0 = time.monotonic()
@@ -110,25 +110,107 @@ def run_span_job(index: int, log_path: str, seqs: list[int], out_dir: str,
     out.mkdir(parents=True, exist_ok=True)
     progress = _worker_progress(f"span {index}: ")
     record = RunRecord(log_path)
+    job = {"index": index, "record": record, "out": out_dir}
     try:
         rec = reconstruct(log_path, out / "work", cfg, progress, record=record, photos=seqs,
                           shared=shared)
+        job.update(rec=rec, azimuth=_azimuth_of(rec))
+    except WirescanError as exc:
+        job["error"] = exc
+    except Exception as exc:  # a bug in one span loses that span, not the others' wires
+        import traceback
+
+        (out / "traceback.txt").write_text(traceback.format_exc())
+        job["error"] = ProcessError(
+            f"internal error in span job {index}: {type(exc).__name__}: {exc} (traceback "
+            f"in {out / 'traceback.txt'})")
+    job["seconds"] = time.monotonic() - t0
+    return job
+
+
+def _azimuth_of(rec) -> JobAzimuth | None:
+    """A job's plane azimuth and its sigma (the fast solver's only: the paper's NEWUOA
+    keeps no Jacobian)."""
+    from .plane_uncertainty import plane_sigma
+
+    if rec.problem is None or rec.solution is None or rec.config.solver != "fast":
+        return None
+    ps = plane_sigma(rec.problem, rec.solution, rec.config.fast,
+                     rec.metrics.get("eps_P_initial_px"))
+    if ps is None:
+        return None
+    return JobAzimuth(float(rec.solution.state.phi),
+                      None if ps.azimuth_jackknife_rad is None else ps.azimuth_rad,
+                      len(rec.problem.tracks))
+
+
+def azimuth_summary(job: dict) -> JobAzimuth | None:
+    """What the client needs of a first pass (its Reconstruction stays on the worker)."""
+    return job.get("azimuth")
+
+
+def with_azimuth(rec, phi: float):
+    """``rec`` with its planes and catenaries solved again on its cameras with the
+    azimuth held at ``phi`` (rad), its wires fitted again (reconstruct's step 6)."""
+    from dataclasses import replace
+
+    from .fast_solver import solve_planes
+    from .problem import eps_w
+    from .wire_fit import fit_wire
+
+    sol = solve_planes(rec.problem, rec.solution, rec.config.fast, phi)
+    wires = [w for w in (fit_wire(rec.problem, sol.state, ti, sol.catenaries[ti])
+                         for ti in range(len(rec.problem.tracks)))
+             if len(w.points_enu) >= 2]
+    metrics = dict(rec.metrics, eps_W_final=eps_w(rec.problem, sol.state),
+                   evaluations=sol.evaluations)
+    return replace(rec, solution=sol, wires=wires, metrics=metrics)
+
+
+def finish_span_job(job: dict, cfg: ProcessConfig, opts: OutputOptions,
+                    phi: float | None = None, note: str | None = None) -> dict:
+    """One span, its second pass: its planes again with the pooled azimuth ``phi`` (None:
+    its own kept), its outputs in its folder; returns its reconstruction.json (or the
+    error) with its seconds (both passes)."""
+    from .outputs import assess, reconstruction_json, write_outputs
+    from .report import write_failure_report, write_report
+
+    t0 = time.monotonic()
+    out, index, record = Path(job["out"]), job["index"], job["record"]
+    try:
+        if "error" in job:
+            raise job["error"]
+        rec = job["rec"]
+        if phi is not None:
+            rec = with_azimuth(rec, phi)
+        if note:
+            rec.warnings.append(note)
         a = assess(rec, opts)
         data = reconstruction_json(rec, opts, a)
         write_outputs(out, rec, opts, a)
         write_report(out, rec, data, a, record, opts)
-        return {"index": index, "data": data, "seconds": time.monotonic() - t0}
+        return {"index": index, "data": data,
+                "seconds": job["seconds"] + time.monotonic() - t0}
     except WirescanError as exc:
         write_failure_report(out, record, exc, cfg, opts.report_assets)
-        return {"index": index, "error": str(exc), "seconds": time.monotonic() - t0}
-    except Exception as exc:  # a bug in one span loses that span, not the others' wires
+        return {"index": index, "error": str(exc),
+                "seconds": job["seconds"] + time.monotonic() - t0}
+    except Exception as exc:
         import traceback
 
         (out / "traceback.txt").write_text(traceback.format_exc())
         err = ProcessError(f"internal error in span job {index}: {type(exc).__name__}: "
                            f"{exc} (traceback in {out / 'traceback.txt'})")
         write_failure_report(out, record, err, cfg, opts.report_assets)
-        return {"index": index, "error": str(err), "seconds": time.monotonic() - t0}
+        return {"index": index, "error": str(err),
+                "seconds": job["seconds"] + time.monotonic() - t0}
+
+
+def run_span_job(index: int, log_path: str, seqs: list[int], out_dir: str,
+                 cfg: ProcessConfig, opts: OutputOptions, shared=None) -> dict:
+    """One span in one go, its own azimuth kept (both passes on one worker)."""
+    return finish_span_job(solve_span_job(index, log_path, seqs, out_dir, cfg, shared),
+                           cfg, opts)
 
 
 # ---- on the client ------------------------------------------------------------------
@@ -163,14 +245,17 @@ def open_client(workers: int, scheduler: str | None):
 
 def process_spans(log_path: str, out: Path, cfg: ProcessConfig, opts: OutputOptions,
                   jobs: int | None, workers: int = 2, scheduler: str | None = None,
-                  overlap: int = OVERLAP_PHOTOS, progress=print, sfm: str = "shared") -> dict:
+                  overlap: int = OVERLAP_PHOTOS, progress=print, sfm: str = "shared",
+                  pool_azimuths: bool = True) -> dict:
     """The corridor in span jobs (``jobs`` None: :func:`auto_jobs`); returns the merged
     reconstruction.json (also written to ``out``), its ``spans`` listing each job.
     ``sfm``: "shared", one SfM of all the photos first (one job on a worker) whose
     cameras and points every span job takes, so that the jobs' wires sit in one gauge;
     "own", each job its own SfM of its photos (nothing runs before the jobs, but two
     neighbouring jobs' models differ by their own errors: 0.07-0.14 m at 1.1 MP on
-    drone-3wire, tests/test_spans.py)."""
+    drone-3wire, tests/test_spans.py). ``pool_azimuths``: the jobs' plane azimuths pooled
+    where neighbours agree (process/azimuth_pool.py), each job's planes solved again
+    with it; False: each job keeps its own."""
     if sfm not in SFM_MODES:
         raise SpanError(f"--span-sfm {sfm!r}: give one of {', '.join(SFM_MODES)}")
     t0 = time.monotonic()
@@ -212,15 +297,31 @@ def process_spans(log_path: str, out: Path, cfg: ProcessConfig, opts: OutputOpti
             progress("spans: one SfM of all the photos, shared by the span jobs")
             shared = client.submit(run_shared_sfm, str(log_path), str(out / "spans" / "sfm"),
                                    cfg, pure=False)
-        futures = [client.submit(run_span_job, k, str(log_path), sorted(p),
-                                 str(out / "spans" / f"span-{k}"), cfg, opts, shared,
-                                 pure=False)
-                   for k, p in enumerate(cuts.photos)]
+        first = [client.submit(solve_span_job, k, str(log_path), sorted(p),
+                               str(out / "spans" / f"span-{k}"), cfg, shared, pure=False)
+                 for k, p in enumerate(cuts.photos)]
+        asked = {client.submit(azimuth_summary, f, pure=False): k for k, f in enumerate(first)}
+        summaries: list[JobAzimuth | None] = [None] * len(first)
+        for fut in as_completed(list(asked)):
+            k = asked[fut]
+            summaries[k] = fut.result()
+            tracker.advance(1, note=f"span {k}: solved" + (
+                "" if summaries[k] is None else
+                f", plane azimuth {np.degrees(summaries[k].phi_rad):.3f} deg"))
+        phis, pool_warnings = (pool(summaries) if pool_azimuths
+                               else ([None] * len(first), []))
+        for k, phi in enumerate(phis):
+            if phi is not None:
+                progress(f"spans: span {k}'s planes again at the pooled azimuth "
+                         f"{np.degrees(phi):.3f} deg (its own "
+                         f"{np.degrees(summaries[k].phi_rad):.3f})")
+        futures = [client.submit(finish_span_job, f, cfg, opts, phi, _pool_note(phi, s),
+                                 pure=False) for f, phi, s in zip(first, phis, summaries)]
         results = []
         for fut in as_completed(futures):
             r = fut.result()
             results.append(r)
-            tracker.advance(1, note=f"span {r['index']}: " + (
+            progress(f"spans: span {r['index']}: " + (
                 r["error"] if "error" in r else f"{len(r['data']['wires'])} wire(s)"))
         # its seconds only: the model itself stays on the worker
         shared_s = (client.submit(_seconds_of, shared, pure=False).result()
@@ -231,6 +332,13 @@ def process_spans(log_path: str, out: Path, cfg: ProcessConfig, opts: OutputOpti
             cluster.close()
     results.sort(key=lambda r: r["index"])
     data = merge(results, cuts, len(log.photos), overlap)
+    data["warnings"] += pool_warnings
+    data["split"]["azimuths"] = [None if s is None else {
+        "own_deg": round(float(np.degrees(s.phi_rad)), 4),
+        "sigma_deg": None if s.sigma_rad is None else round(float(np.degrees(s.sigma_rad)), 4),
+        "wires": s.wires,
+        "pooled_deg": None if phi is None else round(float(np.degrees(phi)), 4)}
+        for s, phi in zip(summaries, phis)]
     data["split"]["sfm"] = ("one SfM of all the photos, shared by the jobs" if sfm == "shared"
                             else "each job its own SfM of its photos")
     data["metrics"]["seconds"] = {"total": round(time.monotonic() - t0, 2),
@@ -329,6 +437,14 @@ def merge_supports(lines: list[dict | None]) -> dict:
             "notes": ["merged from the span jobs: the supports once each (within "
                       f"{SAME_SUPPORT_M:g} m); spans and shield wires in each job's own "
                       "result (spans[].report)"]}
+
+
+def _pool_note(phi: float | None, own: JobAzimuth | None) -> str | None:
+    if phi is None or own is None:
+        return None
+    return (f"the planes were solved again at the azimuth pooled with the neighbouring "
+            f"span job(s) ({np.degrees(phi):.3f} deg; this job's own "
+            f"{np.degrees(own.phi_rad):.3f} +- {np.degrees(own.sigma_rad):.3f} deg)")
 
 
 def _num(v: float) -> float | None:
