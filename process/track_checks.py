@@ -32,6 +32,9 @@ def checked_tracks(curves: list, poses: dict[int, Pose], camera: CameraModel, po
     ``[seq, wire2d_id]`` (``bench/generalise.py`` tells from them where a true wire was
     lost)."""
     stages = {} if stages is None else stages
+    # the tracks' fits alone, shared by the checks (``_fitted``): _drop_contradicted asks
+    # again for the fits _drop_non_parallel's merge made (6.3 CPU s on corridor-30)
+    fit_cache: dict = {}
     assoc = associate(curves, poses, camera, points_enu, cfg.association, doubt_px)
     warnings += assoc.warnings
     stages["association"] = [_members(g) for g in assoc.groups]
@@ -47,12 +50,12 @@ def checked_tracks(curves: list, poses: dict[int, Pose], camera: CameraModel, po
                       for piece in split_at_supports(problem, t, cfg.max_wire_residual_px)]
     stages["spans"] = [_members(t.curves) for t in problem.tracks]
     if sfm_cameras:  # on the priors alone every track is off by their doubt
-        _drop_non_parallel(problem, assoc, points_enu, cfg, warnings)
+        _drop_non_parallel(problem, assoc, points_enu, cfg, warnings, fit_cache)
     stages["non_parallel"] = [_members(t.curves) for t in problem.tracks]
     _drop_unchecked(problem, assoc, len({c.seq for c in curves}), cfg, warnings)
     stages["unchecked"] = [_members(t.curves) for t in problem.tracks]
     if sfm_cameras:  # on the priors the fit's place is off by their doubt in every photo
-        _drop_contradicted(problem, assoc, curves, doubt_px, cfg, warnings)
+        _drop_contradicted(problem, assoc, curves, doubt_px, cfg, warnings, fit_cache)
     stages["contradicted"] = [_members(t.curves) for t in problem.tracks]
     warnings += assoc.ambiguity_warnings({t.group for t in problem.tracks})
     return assoc, problem
@@ -95,7 +98,7 @@ def _drop_unchecked(problem: Problem, assoc: Association, photos_with_curves: in
 
 
 def _drop_non_parallel(problem: Problem, assoc: Association, points_enu, cfg: ProcessConfig,
-                       warnings: list[str]) -> None:
+                       warnings: list[str], fit_cache: dict | None = None) -> None:
     """Each track fitted alone (its own plane azimuth, cameras fixed): the wires of a line
     run parallel, so a track far off the others' median azimuth, or that no catenary fits,
     is a mix of curves of different wires (or another line) and would drag the common
@@ -172,19 +175,32 @@ def _drop_non_parallel(problem: Problem, assoc: Association, points_enu, cfg: Pr
                             f"({res_px:.1f} px rms); not taken as a wire")
         else:
             keep.append(t)
-    keep = merge_same_wire(keep, lambda t: _fitted(problem, t, cfg),
+    keep = merge_same_wire(keep, lambda t: _fitted(problem, t, cfg, fit_cache),
                            lambda f: _passes(f, med, points_enu, cfg),
                            cfg.stray_curve_px, warnings)
     _keep_tracks(problem, keep, assoc, cfg.planes)
 
 
-def _fitted(problem: Problem, track: Track, cfg: ProcessConfig) -> Fitted | None:
-    """``track`` fitted alone with its wire (None: the fit ran off)."""
+def _fitted(problem: Problem, track: Track, cfg: ProcessConfig, cache: dict | None = None
+            ) -> Fitted | None:
+    """``track`` fitted alone with its wire (None: the fit ran off). ``cache`` (optional):
+    fits already made, by the track's curves and the offset its fit starts from (the same
+    curves from the same start give the same fit; the cached Fitted holds the curves, so
+    their ids stay unique)."""
+    key = (tuple(id(c) for c in track.curves),
+           float(np.asarray(problem.offsets0)[track.plane]))
+    if cache is not None and key in cache:
+        hit = cache[key]  # the asking track itself, though another with its curves fitted
+        return None if hit is None else replace(hit, track=track)
     try:
         single, sol = _fit_alone(problem, track, cfg)
     except ValueError:
-        return None
-    return Fitted(track, single, sol, fit_wire(single, sol.state, 0, sol.catenaries[0]))
+        out = None
+    else:
+        out = Fitted(track, single, sol, fit_wire(single, sol.state, 0, sol.catenaries[0]))
+    if cache is not None:
+        cache[key] = out
+    return out
 
 
 def _passes(f: Fitted, wires_phi: float, points_enu, cfg: ProcessConfig) -> bool:
@@ -359,46 +375,69 @@ def _low_curve(track: Track, h: float) -> str:
 SHOWN_SHARE = 0.5
 
 
+class PhotoCurves:
+    """Each photo's curve pixels in one KD-tree, built once for all the tracks asked."""
+
+    def __init__(self, curves: list) -> None:
+        from scipy.spatial import cKDTree
+
+        px: dict[int, list] = {}
+        for c in curves:
+            px.setdefault(c.seq, []).append(c.px)
+        self.trees = {seq: cKDTree(np.vstack(v)) for seq, v in px.items()}
+
+
 def photos_against(problem: Problem, track: Track, wire_points_enu: np.ndarray,
-                   curves: list, cfg: ProcessConfig, doubt_px: float
+                   photo_curves: PhotoCurves, cfg: ProcessConfig, doubt_px: float
                    ) -> tuple[list[int], list[int]]:
     """The photos outside ``track`` that would see the wire where its own fit puts it
     (``wire_points_enu``), split into those that show a curve there and those that do not.
 
-    "Would see": in front of the camera and inside the frame over a run at least as long
-    as the segmentation's shortest curve (``min_length_frac`` of the diagonal: a shorter
-    image is never a curve, so its absence says nothing). "Shows": curves of that photo
-    lie within the association's own agreement tolerance (``agree_px`` at 2400 px plus the
-    pose doubt: what two curves of one wire differ by) along ``SHOWN_SHARE`` of that run.
+    "Would see": in front of the camera and inside the frame along a stretch of the wire,
+    unbroken, at least as long in the image as the segmentation's shortest curve
+    (``min_length_frac`` of the diagonal: a shorter image is never a curve, so its absence
+    says nothing; ``_long_stretches``). "Shows": curves of that photo lie within the
+    association's own agreement tolerance (``agree_px`` at 2400 px plus the pose doubt:
+    what two curves of one wire differ by) along ``SHOWN_SHARE`` of those stretches.
     Only photos with at least one curve are asked (a photo the segmentation failed on
     tells nothing)."""
-    from scipy.spatial import cKDTree
-
     cam = problem.camera
     own = {c.seq for c in track.curves}
-    by_seq: dict[int, list] = {}
-    for c in curves:
-        by_seq.setdefault(c.seq, []).append(c)
+    trees = photo_curves.trees
     tol = agree_tol_px(cfg.association, cam, doubt_px)
     min_run = cfg.segmentation.ridge.min_length_frac * float(np.hypot(cam.width, cam.height))
     shown, not_shown = [], []
     for i, seq in enumerate(problem.seqs):
-        if seq in own or seq not in by_seq:
+        if seq in own or seq not in trees:
             continue
         uv, front = cam.project(problem.poses0[i], wire_points_enu)
         inside = front & cam.in_image(np.nan_to_num(uv, nan=-1e9))
-        if inside.sum() < 2:
+        seen = _long_stretches(uv, inside, min_run)
+        if not seen.any():
             continue
-        run = uv[inside]
-        if float(np.sum(np.linalg.norm(np.diff(run, axis=0), axis=1))) < min_run:
-            continue
-        near = cKDTree(np.vstack([c.px for c in by_seq[seq]])).query(run)[0] <= tol
+        run = uv[seen]
+        near = trees[seq].query(run)[0] <= tol
         (shown if near.mean() >= SHOWN_SHARE else not_shown).append(seq)
     return shown, not_shown
 
 
+def _long_stretches(uv: np.ndarray, inside: np.ndarray, min_px: float) -> np.ndarray:
+    """The points (``uv``: a wire's points in order along it, projected) on unbroken
+    in-frame stretches at least ``min_px`` long in the image. Summed over every in-frame
+    point, a wire that leaves the frame and comes back counted the jump between as run
+    (session 10 review), so two short glimpses made a photo that "would see" it."""
+    out = np.zeros(len(inside), bool)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], inside.astype(np.int8), [0]])))
+    for a, b in zip(edges[::2], edges[1::2]):  # inside[a:b] is one stretch
+        if b - a >= 2 and float(np.sum(np.linalg.norm(np.diff(uv[a:b], axis=0), axis=1))
+                                ) >= min_px:
+            out[a:b] = True
+    return out
+
+
 def _drop_contradicted(problem: Problem, assoc: Association, curves: list, doubt_px: float,
-                       cfg: ProcessConfig, warnings: list[str]) -> None:
+                       cfg: ProcessConfig, warnings: list[str],
+                       fit_cache: dict | None = None) -> None:
     """A track is withheld when more photos outside it would see its wire, where its own
     fit puts it, and show no curve there than photos show it at all (its own plus the
     outside ones that show a curve there).
@@ -414,12 +453,13 @@ def _drop_contradicted(problem: Problem, assoc: Association, curves: list, doubt
     nothing; a real wire is shown by most photos that see its place (the segmentation
     misses some, hence the majority, not a unanimity)."""
     keep = []
+    photo_curves = PhotoCurves(curves)
     for t in problem.tracks:
-        f = _fitted(problem, t, cfg)
+        f = _fitted(problem, t, cfg, fit_cache)
         if f is None or len(f.wire.points_enu) < 2:
             keep.append(t)
             continue
-        shown, not_shown = photos_against(problem, t, f.wire.points_enu, curves, cfg,
+        shown, not_shown = photos_against(problem, t, f.wire.points_enu, photo_curves, cfg,
                                           doubt_px)
         if len(not_shown) > t.photos + len(shown):
             warnings.append(f"a wire seen in {t.photos} photos is withheld: {len(not_shown)} "

@@ -44,18 +44,20 @@ def _scene():
 def test_a_real_wire_is_shown_by_the_other_photos():
     problem, curves, wire, _ = _scene()
     track = Track(curves[4:7], 0)
-    shown, not_shown = T.photos_against(problem, track, wire, curves, R.ProcessConfig(), 0.0)
+    shown, not_shown = T.photos_against(problem, track, wire, T.PhotoCurves(curves),
+                                        R.ProcessConfig(), 0.0)
     assert not_shown == [] and len(shown) >= 6, (shown, not_shown)
 
 
 def test_a_wire_where_no_photo_shows_one_is_withheld(monkeypatch):
     problem, curves, wire, ghost = _scene()
     real, fake = Track(curves[4:7], 0, group=0), Track(curves[4:7], 0, group=1)
-    shown, not_shown = T.photos_against(problem, fake, ghost, curves, R.ProcessConfig(), 0.0)
+    shown, not_shown = T.photos_against(problem, fake, ghost, T.PhotoCurves(curves),
+                                        R.ProcessConfig(), 0.0)
     assert len(not_shown) > fake.photos + len(shown), (shown, not_shown)
     # the rule on the track list: the fit is given (each track's wire points as above)
     placed = {id(real): wire, id(fake): ghost}
-    monkeypatch.setattr(T, "_fitted", lambda p, t, cfg: SimpleNamespace(
+    monkeypatch.setattr(T, "_fitted", lambda p, t, cfg, cache=None: SimpleNamespace(
         wire=SimpleNamespace(points_enu=placed[id(t)])))
     problem.tracks = [real, fake]
     assoc = SimpleNamespace(offsets=[40.0, 140.0])
@@ -80,3 +82,21 @@ def test_drop_unchecked_tells_tracks_apart_by_identity():
                       warnings)
     assert problem.tracks == [three] or problem.tracks[0] is three
     assert len(problem.tracks) == 1 and len(warnings) == 1
+
+
+def test_glimpses_either_side_of_a_jump_out_of_the_frame_are_no_run():
+    """A fitted wire that leaves the frame and comes back: each in-frame stretch is judged
+    alone (the run once summed the jump between as image length). Here a ghost's points
+    alternate with points far above every camera: no stretch of two points lies in any
+    frame, so no photo would see it (before: 9 photos counted as showing no curve)."""
+    problem, curves, _, ghost = _scene()
+    fake = Track(curves[4:7], 0, group=1)
+    broken = ghost.copy()
+    broken[1::2, 2] += 1e4  # every other point 10 km up: out of every frame
+    shown, not_shown = T.photos_against(problem, fake, broken, T.PhotoCurves(curves),
+                                        R.ProcessConfig(), 0.0)
+    assert shown == [] and not_shown == [], (shown, not_shown)
+    # the stretches themselves: two in-frame runs, one long, one short
+    uv = np.column_stack([np.arange(10.0) * 30.0, np.zeros(10)])
+    inside = np.array([1, 1, 1, 1, 0, 0, 1, 1, 0, 1], bool)
+    assert T._long_stretches(uv, inside, 60.0).tolist() == [1, 1, 1, 1, 0, 0, 0, 0, 0, 0]
