@@ -320,9 +320,13 @@ def _solve(p: Problem, cfg: FastConfig, eps_s: float | None, warm: Solution | No
         res.x = full(res.x)
         evaluations = int(res.nfev + res.njev)
     else:  # planes and catenaries only: small, strongly coupled
+        # not bounded (unlike the held-azimuth stage above): with _log_a_bounds here the
+        # two writers' logs of tests/test_foreign_flight.py (the same photos, gravity
+        # equal up to rounding) gave wires 6.8-7.9 mm apart (1.4-2.2 mm unbounded);
+        # not studied further, so every run but the span jobs' pooling keeps this stage
         res = least_squares(residuals, x0, jac=lambda x: jacobian_rest(x).toarray(),
-                            bounds=_log_a_bounds(lay), method="trf", x_scale="jac",
-                            tr_solver="exact", max_nfev=cfg.max_nfev)
+                            method="trf", x_scale="jac", tr_solver="exact",
+                            max_nfev=cfg.max_nfev)
         evaluations = int(res.nfev + res.njev)
     state, cats = lay.unpack(p, res.x)
     lam = (cfg.sigma_wire_px / sigma_p) ** 2 if use_points else None
