@@ -31,7 +31,11 @@ from scipy.spatial.transform import Rotation
 from .camera_model import CameraModel, Pose
 
 
-@dataclass
+# eq=False (Curve, Track): compared and hashed by identity. The generated __eq__ compared
+# their numpy arrays with ==, which raised "operands could not be broadcast" when two
+# tracks held curves of different lengths (random-30, session 10); no caller compares
+# them by value
+@dataclass(eq=False)
 class Curve:
     """One wire as one photo saw it: sampled pixels and their rays (camera frame)."""
 
@@ -41,7 +45,7 @@ class Curve:
     rays: np.ndarray  # (N, 3) rays in the camera frame, z = 1
 
 
-@dataclass
+@dataclass(eq=False)
 class Track:
     """One 3D wire: the curves that show it, and the plane it lies in."""
 

@@ -302,6 +302,9 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     _write_association_input(workdir, segs, poses, points_enu, doubt, eps_sfm, registered)
     assoc, problem = checked_tracks(curves, poses, camera, points_enu, records, points,
                                     doubt, eps_sfm is not None, cfg, warnings, stages)
+    clock = problem.clock  # process/clock_offset.ClockFit, None when not measurable
+    if clock is not None and clock.applied:
+        warnings.append(clock.note())
     _write_stages(workdir, stages)
     if not problem.tracks:
         seen = sum(len({m[0] for m in g}) >= 2 for g in stages.get("association", []))
@@ -354,6 +357,11 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
                "seconds": {k: round(v, 2) for k, v in seconds.items()}, "sfm": sfm_stats}
     if prior_rms_px is not None:
         metrics["prior_adjustment_rms_px"] = prior_rms_px
+    if clock is not None and np.isfinite([clock.dt_s, clock.sigma_s]).all():
+        # the photos' clock against the priors' (applied or not)
+        metrics["clock_offset"] = {"dt_s": round(clock.dt_s, 4),
+                                   "sigma_s": round(clock.sigma_s, 4),
+                                   "applied": bool(clock.applied)}
     if gcp_run is not None:  # the errors at the GCPs with the refined cameras
         from .gcp import final_metrics
 

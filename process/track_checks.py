@@ -85,11 +85,9 @@ def _drop_unchecked(problem: Problem, assoc: Association, photos_with_curves: in
     curves of 2 of 11 photos agreed 12 m in front of the line, 4 m above it)."""
     need = min(cfg.min_photos_per_wire, photos_with_curves)
     keep = [t for t in problem.tracks if t.photos >= need]
-    # by identity: a Track's == compares its curves' pixel arrays (and raised when two
-    # tracks' curves differ in length: random-30 on the priors' cameras)
-    kept = {id(t) for t in keep}
+    kept = set(keep)  # Tracks hash by identity (process/problem.py: eq=False)
     for t in problem.tracks:
-        if id(t) not in kept:
+        if t not in kept:
             warnings.append(f"a curve group seen in only {t.photos} "
                             f"photos cannot be checked (a wire needs {need}); not taken as "
                             f"a wire")
