@@ -8,7 +8,6 @@ from capture.flightlog import CaptureRecord
 
 from .associate import Association
 from .camera_model import CameraModel, Pose
-from .clock_offset import corrected
 from .problem import PointObs, Problem, Track
 
 
@@ -72,10 +71,6 @@ def build_problem(camera: CameraModel, poses: dict[int, Pose], assoc: Associatio
     seqs = sorted(poses)
     labels, plane_offsets = plane_assignment(assoc.offsets, n_planes)
     tracks = [Track(g, labels[i], i) for i, g in enumerate(assoc.groups)]
-    # the photos' clock against the priors' (process/clock_offset.py): where the cameras
-    # tell it, the priors' centres are taken back to the photos' instants and the cameras
-    # moved by the similarity fitted with it (the final solve holds their mean rotation)
-    poses, centres, clock = corrected(poses, priors)
     pr, sig_m, sig_r = [], [], []
     for s in seqs:
         rec = priors.get(s)
@@ -84,9 +79,8 @@ def build_problem(camera: CameraModel, poses: dict[int, Pose], assoc: Associatio
             sig_m.append(None)
             sig_r.append(None)
             continue
-        pr.append(Pose(prior_pose(rec).R_enu_camera, centres[s]))
+        pr.append(prior_pose(rec))
         sig_m.append(np.maximum(np.asarray(rec.position_sigma_or_assumed_m), 1e-3))
         sig_r.append(np.radians(max(rec.attitude_sigma_or_assumed_deg, 0.01)))
     return Problem(camera, seqs, [poses[s] for s in seqs], tracks, len(plane_offsets),
-                   assoc.phi, np.array(plane_offsets), points, pr, sig_m, sig_r,
-                   clock=clock)
+                   assoc.phi, np.array(plane_offsets), points, pr, sig_m, sig_r)

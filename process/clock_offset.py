@@ -50,6 +50,8 @@ class ClockFit:
     rms_before_m: float  # priors - cameras after the fitted similarity, without dt
     rms_after_m: float  # the same with dt
     velocity_spread: float = 0.0  # how much the velocity changes, in its noise's sigmas
+    # the point the fitted similarity turns and scales about (the fitted cameras' mean)
+    centre_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def note(self) -> str:
         return (f"the photos' clock: the priors were taken {self.dt_s * 1e3:+.0f} ms "
@@ -152,7 +154,8 @@ def fit_clock_offset(poses: dict[int, Pose], records: dict[int, CaptureRecord]
     spread = float(np.sqrt(np.sum((v - v.mean(axis=0)) ** 2) / np.sum(noise ** 2)))
     applied = bool(np.isfinite(sigma) and sigma > 0 and abs(dt) > SIGNIFICANCE * sigma
                    and spread > SIGNIFICANCE)
-    return ClockFit(dt, sigma, applied, before, after, spread), x[:7]
+    return ClockFit(dt, sigma, applied, before, after, spread,
+                    tuple(float(v) for v in m)), x[:7]
 
 
 def _intervals(records: dict[int, CaptureRecord], seqs: list[int]) -> np.ndarray:
@@ -172,25 +175,48 @@ def _cross_matrix(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-def corrected(poses: dict[int, Pose], records: dict[int, CaptureRecord]
-              ) -> tuple[dict[int, Pose], dict[int, np.ndarray], ClockFit | None]:
-    """The cameras moved by the similarity fitted with the clock offset, and each prior's
-    centre taken back to the photo's instant (``prior - v dt``); unchanged (and the
-    priors' own centres) where the offset is not significant."""
-    own = {s: np.asarray(r.position_enu_m, float) for s, r in records.items()}
-    fitted = fit_clock_offset(poses, records)
+def corrected(poses: dict[int, Pose], records: dict[int, CaptureRecord],
+              registered: set[int], points_enu: np.ndarray | None = None,
+              move_cameras: bool = True
+              ) -> tuple[dict[int, Pose], np.ndarray | None, dict[int, CaptureRecord],
+                         ClockFit | None]:
+    """The flight with the clock offset taken out: ``(poses, points_enu, records, fit)``.
+
+    Fitted on the cameras SfM placed (``registered``) only: a photo SfM could not place
+    sits at its own prior, where ``prior - pose`` is 0 whatever the clock, and would pull
+    ``dt`` towards 0. Where ``dt`` is significant, each record's centre is taken back to
+    the photo's instant (``prior - v dt``); with ``move_cameras`` the registered cameras
+    and the SfM points are moved together by the similarity fitted with it (one frame for
+    wires and ground) and an unregistered photo's camera goes to its corrected prior;
+    without (cameras brought onto ground control points, which the priors must not
+    move) only the records change. Unchanged where ``dt`` is not significant."""
+    fitted = fit_clock_offset({s: p for s, p in poses.items() if s in registered}, records)
     if fitted is None or not fitted[0].applied:
-        return poses, own, None if fitted is None else fitted[0]
+        return poses, points_enu, records, None if fitted is None else fitted[0]
     fit, sim = fitted
+    from dataclasses import replace
+
     from scipy.spatial.transform import Rotation
 
     vel = prior_velocities(records)
+    fixed = {s: replace(r, position_enu_m=tuple(
+                 float(v) for v in np.asarray(r.position_enu_m, float) - vel[s] * fit.dt_s))
+             if s in vel else r for s, r in records.items()}
+    if not move_cameras:
+        return poses, points_enu, fixed, fit
     t, w, k = sim[:3], sim[3:6], float(sim[6])
-    seqs = [s for s in sorted(poses) if s in records and s in vel]
-    m = np.mean([poses[s].position_enu_m for s in seqs], axis=0)
+    m = np.asarray(fit.centre_enu_m, float)
     Rw = Rotation.from_rotvec(w).as_matrix()
-    moved = {s: Pose(Rw @ q.R_enu_camera,
-                     m + t + (1.0 + k) * (Rw @ (np.asarray(q.position_enu_m) - m)))
-             for s, q in poses.items()}
-    centres = {s: own[s] - vel[s] * fit.dt_s if s in vel else own[s] for s in own}
-    return moved, centres, fit
+
+    def move(x: np.ndarray) -> np.ndarray:  # rows of points
+        return m + t + (1.0 + k) * ((np.asarray(x, float) - m) @ Rw.T)
+
+    moved = {}
+    for s, q in poses.items():
+        if s in registered:
+            moved[s] = Pose(Rw @ q.R_enu_camera, move(q.position_enu_m))
+        else:  # placed at its prior: at the corrected one
+            moved[s] = Pose(q.R_enu_camera, np.asarray(fixed[s].position_enu_m, float)
+                            if s in fixed else q.position_enu_m)
+    points = None if points_enu is None or len(points_enu) == 0 else move(points_enu)
+    return moved, points_enu if points is None else points, fixed, fit

@@ -83,9 +83,6 @@ class Problem:
     priors: list[Pose | None] = field(default_factory=list)
     prior_sigma_m: list[np.ndarray | None] = field(default_factory=list)
     prior_sigma_rad: list[float | None] = field(default_factory=list)
-    # the photos' clock offset fitted from the cameras (process/clock_offset.ClockFit;
-    # ``applied``: the priors above are corrected by it), None where it could not be fitted
-    clock: object | None = None
 
     @property
     def n_cams(self) -> int:

@@ -21,6 +21,7 @@ from capture.flightlog import FlightLog
 from .associate import AssociationConfig, sample_curves
 from .build_problem import point_observations, prior_pose
 from .camera_model import CameraModel, Pose
+from .clock_offset import corrected
 from .fast_solver import FastConfig, Solution, solve_fast
 from .paper_solver import PaperConfig, solve_paper
 from .prior_points import adjust_priors, matched_observations
@@ -287,6 +288,13 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
         poses, points_enu, records = gcp_run.poses, gcp_run.points_enu, gcp_run.records
         warnings += gcp_run.fit.warnings
 
+    clock = None  # the photos' clock against the priors' (process/clock_offset.py)
+    if registered is not None:  # measured on the cameras SfM placed
+        poses, points_enu, records, clock = corrected(poses, records, registered, points_enu,
+                                                      move_cameras=gcp_run is None)
+        if clock is not None and clock.applied:
+            warnings.append(clock.note())
+
     # 4. which curve is which wire
     progress("association: which curve is which wire, checked in 3D")
     t = time.monotonic()
@@ -302,9 +310,6 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     _write_association_input(workdir, segs, poses, points_enu, doubt, eps_sfm, registered)
     assoc, problem = checked_tracks(curves, poses, camera, points_enu, records, points,
                                     doubt, eps_sfm is not None, cfg, warnings, stages)
-    clock = problem.clock  # process/clock_offset.ClockFit, None when not measurable
-    if clock is not None and clock.applied:
-        warnings.append(clock.note())
     _write_stages(workdir, stages)
     if not problem.tracks:
         seen = sum(len({m[0] for m in g}) >= 2 for g in stages.get("association", []))

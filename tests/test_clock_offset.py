@@ -78,8 +78,9 @@ def test_two_opposite_passes_tell_the_clock_offset_and_correct_the_priors() -> N
     fit, _ = fit_clock_offset(sfm, recs)
     assert fit.applied
     assert abs(fit.dt_s - DT_S) < max(3 * fit.sigma_s, 0.005)
-    moved, centres, used = corrected(sfm, recs)
-    assert used is fit or used == fit
+    moved, _, fixed, used = corrected(sfm, recs, set(sfm))
+    assert used == fit
+    centres = {s: np.asarray(r.position_enu_m) for s, r in fixed.items()}
     err_prior = np.median([np.linalg.norm(np.asarray(recs[s].position_enu_m)
                                           - true[s].position_enu_m) for s in true])
     err_fixed = np.median([np.linalg.norm(centres[s] - true[s].position_enu_m) for s in true])
@@ -97,14 +98,52 @@ def test_one_straight_pass_leaves_everything_as_it_was() -> None:
     rng = np.random.default_rng(3)
     true, recs = _flight(1, rng)
     sfm = _sfm(true, recs)
-    moved, centres, fit = corrected(sfm, recs)
+    moved, _, fixed, fit = corrected(sfm, recs, set(sfm))
     assert fit is not None and not fit.applied  # a common shift along the path: unseen
-    assert moved is sfm
-    for s in recs:
-        assert np.allclose(centres[s], recs[s].position_enu_m)
+    assert moved is sfm and fixed is recs
 
 
-def test_build_problem_states_the_corrected_priors() -> None:
+def test_photos_sfm_did_not_place_neither_bias_the_fit_nor_move_with_it() -> None:
+    """A photo SfM could not register sits at its own prior (reconstruct): its row says
+    "no offset" whatever the clock. Fitted on the registered ones only, ``dt`` holds; the
+    unregistered camera goes to its corrected prior."""
+    rng = np.random.default_rng(5)
+    true, recs = _flight(2, rng)
+    sfm = _sfm(true, recs)
+    unplaced = {1, 3, 5, 9, 11, 13}
+    poses = {s: (Pose.from_quat(recs[s].q_enu_camera_xyzw, recs[s].position_enu_m)
+                 if s in unplaced else p) for s, p in sfm.items()}
+    registered = set(poses) - unplaced
+    moved, _, fixed, fit = corrected(poses, recs, registered)
+    assert fit.applied and abs(fit.dt_s - DT_S) < max(3 * fit.sigma_s, 0.005)
+    for s in unplaced:
+        assert np.allclose(moved[s].position_enu_m, fixed[s].position_enu_m)
+        assert np.linalg.norm(moved[s].position_enu_m - true[s].position_enu_m) < 0.1
+    # fitted on every pose (the unregistered at their priors), dt is pulled towards 0
+    biased, _ = fit_clock_offset(poses, recs)
+    assert abs(biased.dt_s - DT_S) > abs(fit.dt_s - DT_S)
+
+
+def test_the_points_move_with_the_cameras() -> None:
+    """The SfM points and the cameras in one frame after the correction: each point lies
+    in the same direction from each camera before and after (a similarity keeps it)."""
+    rng = np.random.default_rng(6)
+    true, recs = _flight(2, rng)
+    sfm = _sfm(true, recs)
+    points = np.array([[10.0, 30.0, 12.0], [30.0, 25.0, 8.0], [50.0, 40.0, 15.0]])
+    moved, points_after, _, fit = corrected(sfm, recs, set(sfm), points)
+    assert fit.applied and not np.allclose(points_after, points)
+
+    def directions(pose: Pose, pts: np.ndarray) -> np.ndarray:
+        d = pose.to_camera(pts)
+        return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+    for s in (0, 7, 12):
+        assert np.allclose(directions(sfm[s], points), directions(moved[s], points_after),
+                           atol=1e-9)
+
+
+def test_the_corrected_records_are_the_final_solves_priors() -> None:
     """The final solve's prior rows: without the correction they are the log's centres,
     0.28 m off along the passes."""
     from process.associate import Association
@@ -114,8 +153,9 @@ def test_build_problem_states_the_corrected_priors() -> None:
     sfm = _sfm(true, recs)
     cam = CameraModel.simple(1200, 800, 1000.0)
     assoc = Association(groups=[], offsets=[], phi=0.0)
-    p = build_problem(cam, sfm, assoc, recs, None)
-    assert p.clock is not None and p.clock.applied
+    moved, _, fixed, fit = corrected(sfm, recs, set(sfm))
+    assert fit.applied
+    p = build_problem(cam, moved, assoc, fixed, None)
     err = [np.linalg.norm(p.priors[i].position_enu_m - true[s].position_enu_m)
            for i, s in enumerate(p.seqs)]
     assert np.median(err) < 0.05
