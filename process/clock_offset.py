@@ -38,7 +38,11 @@ SIGNIFICANCE = 3.0
 # a gap between consecutive photos longer than this many times the median interval
 # ends a run (a U-turn between passes, a pause): the velocity is differenced within
 # runs only. 1.5: the family's photo intervals within a pass are equal (constant speed
-# and spacing); a U-turn takes at least TURN_MIN_S (sim/trajectory.py), several intervals
+# and spacing); a U-turn takes at least TURN_MIN_S (sim/trajectory.py), several intervals.
+# Chosen from the simulator's flight plans only: irregular intervals (hand-held photos
+# taken at will, distance-triggered photos at changing speed) cut more runs, and a photo
+# alone in its run gets no velocity and takes no part in the fit (fewer rows, not wrong
+# ones)
 RUN_GAP = 1.5
 
 

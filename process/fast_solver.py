@@ -341,7 +341,9 @@ def _log_a_bounds(lay: _Layout) -> tuple[np.ndarray, np.ndarray]:
     straight wire's log a sat past its bound with a flat column (~1e-5 of the others),
     and scipy's ``x_scale="jac"`` (the inverse column norms) gave it a step 1e5 times
     the others': the planes stage then crept, 200 evaluations moving the azimuth of a
-    9-wire span job of corridor-30 by 0.03 deg of the 0.3 deg to its minimum."""
+    9-wire span job of corridor-30 by 0.03 deg of the 0.3 deg to its minimum. Used by the
+    held-azimuth stage only: the default planes stage is unbounded (see there), so it
+    still creeps on straight wires."""
     lb, ub = np.full(lay.n, -np.inf), np.full(lay.n, np.inf)
     lb[lay.cat + 2::3], ub[lay.cat + 2::3] = LOG_A_MIN, LOG_A_MAX
     return lb, ub

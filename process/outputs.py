@@ -206,8 +206,11 @@ def _planes_sigma(rec: Reconstruction):
 
     if rec.problem is None or rec.solution is None or rec.config.solver != "fast":
         return None
-    return plane_sigma(rec.problem, rec.solution, rec.config.fast,
-                       rec.metrics.get("eps_P_initial_px"))
+    try:  # a sigma that cannot be formed must not cost the outputs of a good solve
+        return plane_sigma(rec.problem, rec.solution, rec.config.fast,
+                           rec.metrics.get("eps_P_initial_px"))
+    except (np.linalg.LinAlgError, ValueError, FloatingPointError):
+        return None
 
 
 def _across_json(rec: Reconstruction, i: int, planes) -> dict[str, Any]:
@@ -221,7 +224,8 @@ def _across_json(rec: Reconstruction, i: int, planes) -> dict[str, Any]:
         return round(v, 4) if np.isfinite(v) else None
 
     return {
-        "azimuth_sigma_deg": round(float(np.degrees(planes.azimuth_rad)), 5),
+        "azimuth_sigma_deg": (round(float(np.degrees(planes.azimuth_rad)), 5)
+                              if np.isfinite(planes.azimuth_rad) else None),
         "plane_offset_sigma_m": across(None),
         "across_sigma_m": across(pts[len(pts) // 2]),
         "across_sigma_ends_m": [across(pts[0]), across(pts[-1])],

@@ -183,8 +183,10 @@ def finish_span_job(job: dict, cfg: ProcessConfig, opts: OutputOptions,
         rec = job["rec"]
         if phi is not None:
             rec = with_azimuth(rec, phi)
-        if note:
-            rec.warnings.append(note)
+        if note:  # a copy: the first pass's list stays as it was (a retried job)
+            from dataclasses import replace
+
+            rec = replace(rec, warnings=[*rec.warnings, note])
         a = assess(rec, opts)
         data = reconstruction_json(rec, opts, a)
         write_outputs(out, rec, opts, a)

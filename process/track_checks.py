@@ -183,10 +183,10 @@ def _fitted(problem: Problem, track: Track, cfg: ProcessConfig, cache: dict | No
             ) -> Fitted | None:
     """``track`` fitted alone with its wire (None: the fit ran off). ``cache`` (optional):
     fits already made, by the track's curves and the offset its fit starts from (the same
-    curves from the same start give the same fit; the cached Fitted holds the curves, so
-    their ids stay unique)."""
-    key = (tuple(id(c) for c in track.curves),
-           float(np.asarray(problem.offsets0)[track.plane]))
+    curves from the same start give the same fit; the key holds the curves themselves,
+    which hash by identity (process/problem.py), so a curve freed and another made at its
+    address cannot hit a stale entry)."""
+    key = (tuple(track.curves), float(np.asarray(problem.offsets0)[track.plane]))
     if cache is not None and key in cache:
         hit = cache[key]  # the asking track itself, though another with its curves fitted
         return None if hit is None else replace(hit, track=track)

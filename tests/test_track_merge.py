@@ -9,6 +9,8 @@ them (``track_checks._fitted``: cameras fixed, their own azimuth and plane)."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from process.camera_model import CameraModel, Pose
@@ -125,3 +127,30 @@ def test_the_next_span_is_not_joined() -> None:
     f1, f2 = _fits(one, two)
     assert cross_residual(f1, f2) is None  # they meet at the support only
     assert len(_merge([one, two])) == 2
+
+
+def test_a_cached_fit_is_used_for_the_same_curves_and_start_only(monkeypatch) -> None:
+    """``_fitted``'s cache (shared by _drop_non_parallel and _drop_contradicted): the same
+    curves from the same start offset fit once; another start offset, or another track
+    with equal-valued but different curves, is fitted again."""
+    import process.track_checks as tc
+
+    rng = np.random.default_rng(3)
+    track = _track(_wire(5.0, 20.0), range(N_PHOTOS), 0, rng)
+    problem = _problem()
+    problem.tracks = [track]
+    problem.offsets0 = np.array([5.0])
+    calls = []
+    real = tc._fit_alone
+    monkeypatch.setattr(tc, "_fit_alone", lambda *a: calls.append(1) or real(*a))
+    cache: dict = {}
+    first = _fitted(problem, track, CFG, cache)
+    again = _fitted(problem, replace(track), CFG, cache)  # a new Track, the same curves
+    assert first is not None and again is not None and len(calls) == 1
+    assert again.track is not first.track  # the asking track, with the cached fit
+    problem.offsets0 = np.array([6.0])
+    _fitted(problem, track, CFG, cache)
+    assert len(calls) == 2
+    copies = replace(track, curves=[replace(c) for c in track.curves])
+    _fitted(problem, copies, CFG, cache)
+    assert len(calls) == 3
