@@ -471,7 +471,10 @@ def write_colmap(folder: Path, rec: Reconstruction) -> None:
 
 
 def write_outputs(out: Path, rec: Reconstruction, opts: OutputOptions = OutputOptions(),
-                  assessment: Assessment | None = None) -> dict[str, Path]:
+                  assessment: Assessment | None = None, data: dict | None = None
+                  ) -> dict[str, Path]:
+    """Every output file of ``rec``; ``data``: its reconstruction_json when the caller
+    made it already (with the same assessment), not made again (the planes' sigmas)."""
     from .kml import write_kml
 
     a = assessment or assess(rec, opts)
@@ -480,7 +483,9 @@ def write_outputs(out: Path, rec: Reconstruction, opts: OutputOptions = OutputOp
              "doubtful_geojson": out / "doubtful_wires.geojson", "las": out / "wires.las",
              "ply": out / "wires.ply", "kml": out / "wires.kml", "colmap": out / "colmap",
              "clearance": out / "clearance.geojson"}
-    paths["reconstruction"].write_text(json.dumps(reconstruction_json(rec, opts, a), indent=1))
+    if data is None:
+        data = reconstruction_json(rec, opts, a)
+    paths["reconstruction"].write_text(json.dumps(data, indent=1))
     paths["geojson"].write_text(json.dumps(geojson(rec, a, True)))
     paths["doubtful_geojson"].write_text(json.dumps(geojson(rec, a, False)))
     paths["clearance"].write_text(json.dumps(clearance_geojson(rec, a)))

@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
         rec = reconstruct(args.log, out / "work", cfg, progress, record=record)
         assessment = assess(rec, opts)
         data = reconstruction_json(rec, opts, assessment)
-        write_outputs(out, rec, opts, assessment)
+        write_outputs(out, rec, opts, assessment, data)
         progress("report: overlays, views, sag and clearance profiles")
         report = write_report(out, rec, data, assessment, record, opts)
     except BaseException as exc:  # every run leaves a report, the error in words

@@ -189,7 +189,7 @@ def finish_span_job(job: dict, cfg: ProcessConfig, opts: OutputOptions,
             rec = replace(rec, warnings=[*rec.warnings, note])
         a = assess(rec, opts)
         data = reconstruction_json(rec, opts, a)
-        write_outputs(out, rec, opts, a)
+        write_outputs(out, rec, opts, a, data)
         write_report(out, rec, data, a, record, opts)
         return {"index": index, "data": data,
                 "seconds": job["seconds"] + time.monotonic() - t0}
