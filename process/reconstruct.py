@@ -33,7 +33,7 @@ from .segment_ridge import RidgeConfig
 from .sfm import SfmConfig, SfmError, SfmResult, image_name, restricted, run_sfm
 from .threads import Background, limit_blas_threads
 from .track_checks import _members, checked_tracks
-from .wire_fit import WireResult, fit_wire
+from .wire_fit import WireResult, placed_wires
 from .wires2d import Wires2D
 
 
@@ -342,16 +342,7 @@ def reconstruct(log_path: str | Path, workdir: Path, cfg: ProcessConfig = Proces
     seconds["optimization"] = time.monotonic() - t
 
     # 6. per wire
-    wires = []
-    for ti in range(len(problem.tracks)):
-        wr = fit_wire(problem, sol.state, ti, sol.catenaries[ti])
-        if len(wr.points_enu) < 2:
-            warnings.append(f"a wire seen in {problem.tracks[ti].photos} photos could not "
-                            f"be placed on its plane; left out")
-            continue
-        if wr.catenary is None:
-            warnings.append(f"wire {len(wires)}: no catenary fits its points")
-        wires.append(wr)
+    wires = placed_wires(problem, sol.state, sol.catenaries, warnings)
     stages["wires"] = [_members(problem.tracks[w.track].curves) for w in wires]
     _write_stages(workdir, stages)
     seconds["total"] = time.monotonic() - t_start

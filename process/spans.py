@@ -156,15 +156,15 @@ def with_azimuth(rec, phi: float):
 
     from .fast_solver import solve_planes
     from .problem import eps_w
-    from .wire_fit import fit_wire
+    from .wire_fit import placed_wires
 
     sol = solve_planes(rec.problem, rec.solution, rec.config.fast, phi)
-    wires = [w for w in (fit_wire(rec.problem, sol.state, ti, sol.catenaries[ti])
-                         for ti in range(len(rec.problem.tracks)))
-             if len(w.points_enu) >= 2]
+    new: list[str] = []  # this pass's warnings about its wires, those not said already
+    wires = placed_wires(rec.problem, sol.state, sol.catenaries, new)
+    warnings = [*rec.warnings, *(w for w in new if w not in rec.warnings)]
     metrics = dict(rec.metrics, eps_W_final=eps_w(rec.problem, sol.state),
                    evaluations=sol.evaluations)
-    return replace(rec, solution=sol, wires=wires, metrics=metrics)
+    return replace(rec, solution=sol, wires=wires, metrics=metrics, warnings=warnings)
 
 
 def finish_span_job(job: dict, cfg: ProcessConfig, opts: OutputOptions,

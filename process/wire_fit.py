@@ -129,6 +129,23 @@ def fit_wire(p: Problem, state: State, ti: int, start: Catenary | None = None,
                       int((~keep).sum()))
 
 
+def placed_wires(p: Problem, state: State, catenaries: list, warnings: list[str]
+                 ) -> list[WireResult]:
+    """Every track's wire on the solution (``fit_wire``); a track that places fewer than
+    two points is left out and a wire without a catenary kept, each with a warning."""
+    wires: list[WireResult] = []
+    for ti in range(len(p.tracks)):
+        wr = fit_wire(p, state, ti, catenaries[ti])
+        if len(wr.points_enu) < 2:
+            warnings.append(f"a wire seen in {p.tracks[ti].photos} photos could not "
+                            f"be placed on its plane; left out")
+            continue
+        if wr.catenary is None:
+            warnings.append(f"wire {len(wires)}: no catenary fits its points")
+        wires.append(wr)
+    return wires
+
+
 def _groups(sorted_keys: np.ndarray, order: np.ndarray):
     if len(sorted_keys) == 0:
         return
