@@ -103,21 +103,27 @@ class _Linear:
     plane_of: list[int]
 
 
-def covariance(p: Problem, sol: Solution, cfg: FastConfig = DEFAULT
-               ) -> tuple[np.ndarray, _Linear] | None:
-    """The (phi, offsets) covariance of the planes stage at ``sol`` (cameras held), and
-    the linear system it came from; None where it is not determined."""
+def _at_solution(p: Problem, sol: Solution, cameras_free: bool):
+    """The planes problem on ``sol``'s cameras, its unknowns at ``sol`` (increments 0,
+    each catenary's s0, z0, log a), its wire rows and their residuals (px, finite mask)."""
     q = on_cameras(p, sol.state)
-    lay = _Layout(q, False)
+    lay = _Layout(q, cameras_free)
     x = np.zeros(lay.n)
     for i, cat in enumerate(sol.catenaries):
         x[lay.cat + 3 * i: lay.cat + 3 * i + 3] = (cat.s0_m, cat.z0_m,
                                                    np.clip(np.log(cat.a_m), LOG_A_MIN,
                                                            LOG_A_MAX))
-    kind, scale = sol.wire_loss
     rows = WireRows(q, lay, (LOG_A_MIN, LOG_A_MAX))
     r_px = rows.residuals_px(x)
-    ok = np.isfinite(r_px)
+    return q, lay, x, rows, r_px, np.isfinite(r_px)
+
+
+def covariance(p: Problem, sol: Solution, cfg: FastConfig = DEFAULT
+               ) -> tuple[np.ndarray, _Linear] | None:
+    """The (phi, offsets) covariance of the planes stage at ``sol`` (cameras held), and
+    the linear system it came from; None where it is not determined."""
+    q, lay, x, rows, r_px, ok = _at_solution(p, sol, False)
+    kind, scale = sol.wire_loss
     r = robust(np.where(ok, r_px, 0.0), scale, kind)[0] / cfg.sigma_wire_px
     J = rows.jacobian(x, lambda v: robust(v, scale, kind)[1] / cfg.sigma_wire_px).toarray()
     J = J[ok]
@@ -173,17 +179,8 @@ def with_cameras(p: Problem, sol: Solution, cfg: FastConfig = DEFAULT,
     from .problem import initial_state
     from .wire_residuals import prior_jacobian
 
-    q = on_cameras(p, sol.state)
-    lay = _Layout(q, True)
-    x = np.zeros(lay.n)
-    for i, cat in enumerate(sol.catenaries):
-        x[lay.cat + 3 * i: lay.cat + 3 * i + 3] = (cat.s0_m, cat.z0_m,
-                                                   np.clip(np.log(cat.a_m), LOG_A_MIN,
-                                                           LOG_A_MAX))
+    q, lay, x, rows, r_px, ok = _at_solution(p, sol, True)
     kind, scale = sol.wire_loss
-    rows = WireRows(q, lay, (LOG_A_MIN, LOG_A_MAX))
-    r_px = rows.residuals_px(x)
-    ok = np.isfinite(r_px)
     r = robust(np.where(ok, r_px, 0.0), scale, kind)[0][ok] / cfg.sigma_wire_px
     blocks = [rows.jacobian(x, lambda v: robust(v, scale, kind)[1] / cfg.sigma_wire_px
                             ).tocsr()[np.flatnonzero(ok)]]
